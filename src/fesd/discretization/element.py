@@ -1,0 +1,107 @@
+"""One finite element: RK stage equations plus the DCS conditions at its points.
+
+Written once for every reformulation: the reformulation supplies the
+algebraic blocks and conditions, this module the Runge–Kutta structure
+(integral form, stage states as unknowns):
+
+    x_{n,i} = x_n + h_n sum_j a_ij f(x_{n,j}, z_{n,j}),
+    x_{n+1} = x_n + h_n sum_i b_i f(x_{n,i}, z_{n,i}).
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+
+from fesd.discretization.builder import ProblemBuilder
+from fesd.discretization.variables import BoundaryPoint, Element, StagePoint
+from fesd.reformulation.base import Reformulation, VarSpec
+from fesd.rk import ButcherTableau
+
+__all__ = ["add_point_variables", "build_element"]
+
+
+def add_point_variables(
+    builder: ProblemBuilder, layout: tuple[VarSpec, ...], label: str
+) -> dict[str, ca.SX]:
+    """Create one block of decision variables per entry of a reformulation layout."""
+    return {
+        spec.name: builder.variables.add(
+            f"{label}.{spec.name}", spec.size, spec.lb, spec.ub, spec.init
+        )
+        for spec in layout
+    }
+
+
+def build_element(
+    builder: ProblemBuilder,
+    reformulation: Reformulation,
+    tab: ButcherTableau,
+    *,
+    x_start: ca.SX,
+    h: ca.SX | float,
+    u: ca.SX,
+    p: ca.SX,
+    start: BoundaryPoint | None,
+    boundary_point: bool | None,
+    label: str,
+) -> Element:
+    """Add the unknowns and equations of one finite element to ``builder``.
+
+    Parameters
+    ----------
+    x_start : SX, shape (n_x,)
+        State at the left boundary (a variable or parameter of the caller).
+    h : SX or float
+        Element length (a decision variable for FESD).
+    start : BoundaryPoint or None
+        Left-boundary multipliers (continuity with the previous element);
+        ``None`` for standard time stepping.
+    boundary_point : bool or None
+        ``None``: no right-boundary multipliers (standard time stepping).
+        ``False``: the last stage's multipliers serve as the right boundary
+        (exact for stiffly accurate tableaus). ``True``: add a right
+        boundary point with its own multipliers [FESD (33)].
+    """
+    n_x = int(x_start.numel())
+    n_s = tab.n_stages
+    stages = []
+    for i in range(n_s):
+        x_i = builder.variables.add(f"{label}.x{i + 1}", n_x)
+        alg_i = add_point_variables(builder, reformulation.stage_layout(), f"{label}.s{i + 1}")
+        stages.append(StagePoint(x=x_i, alg=alg_i))
+    rhs = tuple(reformulation.rhs(s.x, u, p, s.alg) for s in stages)
+
+    for i, stage in enumerate(stages):
+        increment = sum(
+            (float(tab.A[i, j]) * rhs[j] for j in range(n_s) if tab.A[i, j] != 0.0),
+            ca.SX.zeros(n_x),
+        )
+        builder.equal(stage.x - x_start - h * increment)
+        builder.equal(reformulation.stage_conditions(stage.x, p, stage.alg))
+
+    if tab.is_stiffly_accurate:
+        x_end = stages[-1].x
+    else:
+        x_end = builder.variables.add(f"{label}.x_end", n_x)
+        increment = sum((float(tab.b[i]) * rhs[i] for i in range(n_s)), ca.SX.zeros(n_x))
+        builder.equal(x_end - x_start - h * increment)
+
+    end: BoundaryPoint | None
+    if boundary_point is None:
+        end = None
+    elif boundary_point:
+        alg_end = add_point_variables(builder, reformulation.point_layout(), f"{label}.end")
+        builder.equal(reformulation.point_conditions(x_end, p, alg_end))
+        end = BoundaryPoint(alg=alg_end)
+    else:
+        end = BoundaryPoint(alg=stages[-1].alg)
+
+    return Element(
+        h=h,
+        x_start=x_start,
+        x_end=x_end,
+        stages=tuple(stages),
+        start=start,
+        end=end,
+        rhs=rhs,
+    )

@@ -1,0 +1,175 @@
+"""One integration interval of ``N_FE`` finite elements: time stepping or FESD.
+
+Standard time stepping fixes ``h_n = T / N_FE`` and imposes stage-wise
+complementarity. FESD [FESD §3] makes ``h_n`` unknowns with ``sum h_n = T``,
+carries boundary multipliers across elements, imposes cross
+complementarity between every stage of an element and every point of it,
+and removes the spurious freedom in ``h_n`` by step equilibration.
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+
+from fesd.discretization.builder import ProblemBuilder
+from fesd.discretization.element import build_element
+from fesd.discretization.options import DiscretizationOptions
+from fesd.discretization.variables import BoundaryPoint, Element, Interval
+from fesd.reformulation.base import Reformulation
+
+__all__ = ["build_interval"]
+
+# Scale of the tanh in the "l2_relaxed_scaled" surrogate (as in the FESD paper).
+_ETA_SCALE = 0.1
+
+
+def build_interval(
+    builder: ProblemBuilder,
+    reformulation: Reformulation,
+    options: DiscretizationOptions,
+    *,
+    x_start: ca.SX,
+    u: ca.SX,
+    p: ca.SX,
+    length: ca.SX | float,
+    start: BoundaryPoint | None,
+    label: str,
+) -> Interval:
+    """Add one interval of length ``length`` starting at ``x_start``.
+
+    ``start`` holds the multipliers at the interval's left boundary (from
+    the previous interval, or from ``x_start`` for the first one); it is
+    ignored for standard time stepping.
+    """
+    tab = options.tableau
+    n_fe = options.n_elements
+    hbar = length / n_fe
+    fesd = options.fesd
+    boundary_point = options.uses_right_boundary_point if fesd else None
+
+    elements: list[Element] = []
+    x_n = x_start
+    start_n = start if fesd else None
+    for n in range(n_fe):
+        h_n = _step_size(builder, options, hbar, f"{label}.h{n}") if fesd else hbar
+        element = build_element(
+            builder,
+            reformulation,
+            tab,
+            x_start=x_n,
+            h=h_n,
+            u=u,
+            p=p,
+            start=start_n,
+            boundary_point=boundary_point,
+            label=f"{label}.e{n}",
+        )
+        elements.append(element)
+        x_n = element.x_end
+        start_n = element.end
+
+    if fesd:
+        builder.equal(sum(e.h for e in elements) - length)
+        for element in elements:
+            _cross_complementarity(builder, reformulation, options.cross_comp, element)
+        dh_split = _step_equilibration(builder, reformulation, options, elements, hbar, label)
+    else:
+        dh_split = ca.SX(0, 1)
+        for element in elements:
+            for stage in element.stages:
+                builder.complementarity(
+                    reformulation.stage_side(stage.alg), reformulation.point_side(stage.alg)
+                )
+    return Interval(elements=tuple(elements), u=u, length=length, dh_split=dh_split)
+
+
+def _step_size(
+    builder: ProblemBuilder, options: DiscretizationOptions, hbar: ca.SX | float, name: str
+) -> ca.SX:
+    lo, hi = 1.0 - options.gamma_h, 1.0 + options.gamma_h
+    if isinstance(hbar, ca.SX):
+        # Free interval length (time-optimal problems): bounds become constraints.
+        h = builder.variables.add(name, 1, 0.0, float("inf"), 0.0)
+        builder.bound(h - lo * hbar, 0.0, float("inf"))
+        builder.bound(h - hi * hbar, -float("inf"), 0.0)
+        return h
+    return builder.variables.add(name, 1, lo * hbar, hi * hbar, hbar)
+
+
+def _element_sums(reformulation: Reformulation, element: Element) -> tuple[ca.SX, ca.SX]:
+    stage_sum = sum(reformulation.stage_side(s.alg) for s in element.stages)
+    point_sum = sum(reformulation.point_side(a) for a in element.points)
+    return stage_sum, point_sum
+
+
+def _cross_complementarity(
+    builder: ProblemBuilder, reformulation: Reformulation, mode: str, element: Element
+) -> None:
+    stage_sides = [reformulation.stage_side(s.alg) for s in element.stages]
+    point_sides = [reformulation.point_side(a) for a in element.points]
+    if mode == "stage_stage":
+        for th in stage_sides:
+            for lam in point_sides:
+                builder.complementarity(th, lam)
+    elif mode == "stage_fe":
+        lam_sum = sum(point_sides)
+        for th in stage_sides:
+            builder.complementarity(th, lam_sum)
+    elif mode == "fe_stage":
+        th_sum = sum(stage_sides)
+        for lam in point_sides:
+            builder.complementarity(th_sum, lam)
+    else:  # "fe_fe"
+        builder.complementarity(sum(stage_sides), sum(point_sides))
+
+
+def _step_equilibration(
+    builder: ProblemBuilder,
+    reformulation: Reformulation,
+    options: DiscretizationOptions,
+    elements: list[Element],
+    hbar: ca.SX | float,
+    label: str,
+) -> ca.SX:
+    """Add step equilibration; return the split ``(dh+, dh-)`` variables of ``"exact"``."""
+    mode = options.step_equilibration
+    rho = options.rho_h
+    split: list[ca.SX] = []
+    if mode == "none":
+        return ca.SX(0, 1)
+    if mode == "heuristic_mean":
+        # Normalised by hbar so that rho_h means the same for every step size.
+        builder.add_cost(rho * sum(((e.h - hbar) / hbar) ** 2 for e in elements))
+        return ca.SX(0, 1)
+    sums = [_element_sums(reformulation, e) for e in elements]
+    for n in range(1, len(elements)):
+        dh = (elements[n].h - elements[n - 1].h) / hbar
+        if mode == "heuristic_diff":
+            builder.add_cost(rho * dh**2)
+            continue
+        (back_stage, back_point), (fwd_stage, fwd_point) = sums[n - 1], sums[n]
+        upsilon = reformulation.switch_indicator(back_stage, back_point, fwd_stage, fwd_point)
+        eta = _product(upsilon)
+        if mode == "exact":
+            # eta * dh = 0 written as complementarity (dh = dh+ - dh-,
+            # 0 <= eta ⟂ dh+- >= 0): a hard equality would make the relaxed
+            # NLPs of the homotopy infeasible, where eta > 0 is only approximate.
+            dh_pos = builder.variables.add(f"{label}.dh_pos{n}", 1, 0.0, float("inf"), 0.0)
+            dh_neg = builder.variables.add(f"{label}.dh_neg{n}", 1, 0.0, float("inf"), 0.0)
+            builder.equal(dh - dh_pos + dh_neg)
+            builder.complementarity(
+                ca.vertcat(eta, eta), ca.vertcat(dh_pos, dh_neg), group="step_equilibration"
+            )
+            split.extend([dh_pos, dh_neg])
+        elif mode == "l2_relaxed":
+            builder.add_cost(rho * eta * dh**2)
+        else:  # "l2_relaxed_scaled"
+            builder.add_cost(rho * ca.tanh(eta / _ETA_SCALE) * dh**2)
+    return ca.vertcat(*split) if split else ca.SX(0, 1)
+
+
+def _product(v: ca.SX) -> ca.SX:
+    out = v[0]
+    for k in range(1, int(v.numel())):
+        out = out * v[k]
+    return out

@@ -1,0 +1,146 @@
+"""Options of the FESD / time-stepping discretisation."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+
+from fesd.rk import SCHEMES, ButcherTableau, tableau
+
+__all__ = [
+    "CROSS_COMP_MODES",
+    "STEP_EQUILIBRATION_MODES",
+    "DiscretizationOptions",
+    "check_choice",
+    "split_options",
+]
+
+#: Schemes with a fixed number of stages.
+EXPLICIT_SCHEMES = ("explicit_euler", "heun", "rk4")
+
+#: Cross-complementarity variants [FESD (28)] and their aggregated forms.
+CROSS_COMP_MODES = ("stage_stage", "stage_fe", "fe_stage", "fe_fe")
+
+#: Step-equilibration variants [FESD (31)] and the cheaper surrogates.
+STEP_EQUILIBRATION_MODES = (
+    "exact",
+    "heuristic_mean",
+    "heuristic_diff",
+    "l2_relaxed",
+    "l2_relaxed_scaled",
+    "none",
+)
+
+
+def check_choice(name: str, value: object, choices: tuple) -> None:
+    if value not in choices:
+        raise ValueError(f"{name}: expected one of {list(choices)}, got {value!r}")
+
+
+def _check_number(name: str, value: object, *, low: float, low_open: bool = False) -> None:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ValueError(f"{name}: expected a number, got {value!r}")
+    if value != value or value in (float("inf"), float("-inf")):
+        raise ValueError(f"{name}: expected a finite number, got {value!r}")
+    if value < low or (low_open and value == low):
+        bound = ">" if low_open else ">="
+        raise ValueError(f"{name}: expected a value {bound} {low}, got {value!r}")
+
+
+def _check_int(name: str, value: object, low: int) -> None:
+    if isinstance(value, bool) or not isinstance(value, int) or value < low:
+        raise ValueError(f"{name}: expected an integer >= {low}, got {value!r}")
+
+
+@dataclass(frozen=True)
+class DiscretizationOptions:
+    """How one integration interval is discretised.
+
+    Parameters
+    ----------
+    scheme : str
+        RK family, one of `fesd.rk.SCHEMES` (default ``"radau_iia"``).
+    n_stages : int
+        RK stages ``n_s`` (ignored for explicit schemes with a fixed count).
+    n_elements : int
+        Finite elements ``N_FE`` per interval.
+    fesd : bool
+        ``True``: FESD (free step sizes, boundary multipliers, cross
+        complementarity, step equilibration). ``False``: standard time
+        stepping with fixed ``h = T / N_FE`` and stage-wise complementarity.
+    cross_comp : str
+        One of `CROSS_COMP_MODES`: ``"stage_stage"`` is [FESD (28)]; the
+        others sum stage values per element (equivalent since all terms are
+        nonnegative, fewer constraints).
+    step_equilibration : str
+        One of `STEP_EQUILIBRATION_MODES`; ``"exact"`` is the constraint
+        ``eta_n (h_n - h_{n-1}) = 0`` of [FESD (31)].
+    rho_h : float
+        Weight of the step-equilibration penalty (surrogate modes).
+    gamma_h : float
+        Step-size bounds ``(1 - gamma_h) hbar <= h_n <= (1 + gamma_h) hbar``,
+        ``0 < gamma_h <= 1``.
+    right_boundary_point : str or bool
+        ``"auto"``: add boundary multipliers at the element end iff the
+        tableau is not stiffly accurate (Gauss–Legendre) [FESD (33)];
+        ``True`` / ``False`` force it on / off.
+    """
+
+    scheme: str = "radau_iia"
+    n_stages: int = 2
+    n_elements: int = 2
+    fesd: bool = True
+    cross_comp: str = "stage_stage"
+    step_equilibration: str = "exact"
+    rho_h: float = 1.0
+    gamma_h: float = 1.0
+    right_boundary_point: str | bool = "auto"
+
+    def __post_init__(self) -> None:
+        check_choice("scheme", self.scheme, SCHEMES)
+        _check_int("n_stages", self.n_stages, 1)
+        _check_int("n_elements", self.n_elements, 1)
+        if not isinstance(self.fesd, bool):
+            raise ValueError(f"fesd: expected True or False, got {self.fesd!r}")
+        check_choice("cross_comp", self.cross_comp, CROSS_COMP_MODES)
+        check_choice("step_equilibration", self.step_equilibration, STEP_EQUILIBRATION_MODES)
+        _check_number("rho_h", self.rho_h, low=0.0)
+        _check_number("gamma_h", self.gamma_h, low=0.0, low_open=True)
+        if self.gamma_h > 1.0:
+            raise ValueError(f"gamma_h: expected a value in (0, 1], got {self.gamma_h!r}")
+        if self.right_boundary_point not in ("auto", True, False):
+            raise ValueError(
+                "right_boundary_point: expected 'auto', True or False, "
+                f"got {self.right_boundary_point!r}"
+            )
+        self.tableau  # noqa: B018 - validates n_stages against the scheme
+
+    @property
+    def tableau(self) -> ButcherTableau:
+        # Explicit schemes have a fixed stage count; n_stages is ignored for them.
+        if self.scheme in EXPLICIT_SCHEMES:
+            return tableau(self.scheme)
+        return tableau(self.scheme, self.n_stages)
+
+    @property
+    def uses_right_boundary_point(self) -> bool:
+        if self.right_boundary_point == "auto":
+            return not self.tableau.is_stiffly_accurate
+        return bool(self.right_boundary_point)
+
+
+def split_options(kwargs: dict, *classes: type) -> list[dict]:
+    """Route keyword options to the dataclasses that own them.
+
+    Raises ``ValueError`` naming any keyword no class knows, with the valid names.
+    """
+    routed: list[dict] = [{} for _ in classes]
+    names = [{f.name for f in fields(c)} for c in classes]
+    for key, value in kwargs.items():
+        for i, n in enumerate(names):
+            if key in n:
+                routed[i][key] = value
+                break
+        else:
+            valid = sorted(set().union(*names))
+            raise ValueError(f"{key}: unknown option; valid options are {valid}")
+    return routed

@@ -1,0 +1,225 @@
+"""Named, structured containers for the unknowns of a discretised problem.
+
+Every block of decision variables is created through `VariableRegistry`,
+which records its name and position in the stacked vector ``w``. The
+structured containers (`StagePoint`, `Element`, `Interval`) hold the CasADi
+symbols by meaning, so that any quantity can be read back from a solution
+by name instead of by integer offsets.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+__all__ = [
+    "BoundaryPoint",
+    "Element",
+    "Interval",
+    "ParameterRegistry",
+    "StagePoint",
+    "VariableRegistry",
+]
+
+
+class VariableRegistry:
+    """Collects decision-variable blocks with bounds and initial guesses."""
+
+    def __init__(self) -> None:
+        self._symbols: list[ca.SX] = []
+        self._lb: list[np.ndarray] = []
+        self._ub: list[np.ndarray] = []
+        self._init: list[np.ndarray] = []
+        self._slices: dict[str, slice] = {}
+        self._n = 0
+        self._positions: dict[str, int] | None = None
+
+    def add(
+        self,
+        name: str,
+        size: int,
+        lb: float | np.ndarray = -np.inf,
+        ub: float | np.ndarray = np.inf,
+        init: float | np.ndarray = 0.0,
+    ) -> ca.SX:
+        """Create a block of ``size`` symbols and return it as an SX column."""
+        if name in self._slices:
+            raise ValueError(f"variable block {name!r} exists already")
+        sym = ca.SX.sym(name, size)
+        self._symbols.append(sym)
+        self._lb.append(np.broadcast_to(np.asarray(lb, dtype=float), (size,)).copy())
+        self._ub.append(np.broadcast_to(np.asarray(ub, dtype=float), (size,)).copy())
+        self._init.append(np.broadcast_to(np.asarray(init, dtype=float), (size,)).copy())
+        self._slices[name] = slice(self._n, self._n + size)
+        self._n += size
+        self._positions = None
+        return sym
+
+    def index(self, expr: ca.SX) -> np.ndarray:
+        """Positions in ``w`` of the entries of a matrix of decision-variable symbols."""
+        if self._positions is None:
+            w = self.w
+            self._positions = {w[i].name(): i for i in range(self._n)}
+        out = np.empty(expr.shape, dtype=int)
+        for r in range(expr.size1()):
+            for c in range(expr.size2()):
+                e = expr[r, c]
+                if not e.is_symbolic() or e.name() not in self._positions:
+                    raise ValueError(f"entry ({r}, {c}) is not a decision variable")
+                out[r, c] = self._positions[e.name()]
+        return out
+
+    def __len__(self) -> int:
+        return self._n
+
+    def slice_of(self, name: str) -> slice:
+        return self._slices[name]
+
+    @property
+    def w(self) -> ca.SX:
+        return ca.vertcat(*self._symbols) if self._symbols else ca.SX(0, 1)
+
+    @property
+    def lbw(self) -> np.ndarray:
+        return np.concatenate(self._lb) if self._lb else np.zeros(0)
+
+    @property
+    def ubw(self) -> np.ndarray:
+        return np.concatenate(self._ub) if self._ub else np.zeros(0)
+
+    @property
+    def w0(self) -> np.ndarray:
+        return np.concatenate(self._init) if self._init else np.zeros(0)
+
+
+class ParameterRegistry:
+    """Collects parameter blocks with default values."""
+
+    def __init__(self) -> None:
+        self._symbols: list[ca.SX] = []
+        self._values: list[np.ndarray] = []
+        self._slices: dict[str, slice] = {}
+        self._n = 0
+
+    def add(self, name: str, size: int, value: float | np.ndarray = 0.0) -> ca.SX:
+        if name in self._slices:
+            raise ValueError(f"parameter block {name!r} exists already")
+        sym = ca.SX.sym(name, size)
+        self._symbols.append(sym)
+        self._values.append(np.broadcast_to(np.asarray(value, dtype=float), (size,)).copy())
+        self._slices[name] = slice(self._n, self._n + size)
+        self._n += size
+        return sym
+
+    def slice_of(self, name: str) -> slice:
+        return self._slices[name]
+
+    @property
+    def p(self) -> ca.SX:
+        return ca.vertcat(*self._symbols) if self._symbols else ca.SX(0, 1)
+
+    @property
+    def p0(self) -> np.ndarray:
+        return np.concatenate(self._values) if self._values else np.zeros(0)
+
+
+@dataclass(frozen=True)
+class StagePoint:
+    """One RK stage: its state and its algebraic blocks (by reformulation name)."""
+
+    x: ca.SX
+    alg: Mapping[str, ca.SX]
+
+
+@dataclass(frozen=True)
+class BoundaryPoint:
+    """Multipliers at an element boundary (blocks of the reformulation's point layout)."""
+
+    alg: Mapping[str, ca.SX]
+
+
+@dataclass(frozen=True)
+class Element:
+    """A finite element ``[t_n, t_n + h_n]``.
+
+    ``start`` holds the left-boundary multipliers (``lambda_{n,0}``),
+    ``end`` the right ones: the last stage for stiffly accurate tableaus, an
+    extra right boundary point otherwise (Gauss–Legendre), or ``None`` for
+    standard time stepping where boundary multipliers are not used.
+    """
+
+    h: ca.SX
+    x_start: ca.SX
+    x_end: ca.SX
+    stages: tuple[StagePoint, ...]
+    start: BoundaryPoint | None
+    end: BoundaryPoint | None
+    rhs: tuple[ca.SX, ...]
+
+    @property
+    def points(self) -> tuple[Mapping[str, ca.SX], ...]:
+        """Algebraics of every point of the element: boundaries and stages, in time order.
+
+        The last stage of a stiffly accurate tableau *is* the right boundary,
+        so it is not repeated.
+        """
+        pts: list[Mapping[str, ca.SX]] = []
+        if self.start is not None:
+            pts.append(self.start.alg)
+        pts.extend(s.alg for s in self.stages)
+        if self.end is not None and not self._end_is_last_stage:
+            pts.append(self.end.alg)
+        return tuple(pts)
+
+    @property
+    def _end_is_last_stage(self) -> bool:
+        return self.end is not None and self.end.alg is self.stages[-1].alg
+
+
+@dataclass(frozen=True)
+class Interval:
+    """``N_FE`` consecutive finite elements covering one integration interval.
+
+    ``dh_split`` stacks the ``(dh+, dh-)`` variables of exact step
+    equilibration (empty otherwise).
+    """
+
+    elements: tuple[Element, ...]
+    u: ca.SX
+    length: ca.SX | float
+    dh_split: ca.SX
+
+    @property
+    def x_start(self) -> ca.SX:
+        return self.elements[0].x_start
+
+    @property
+    def x_end(self) -> ca.SX:
+        return self.elements[-1].x_end
+
+    @property
+    def end(self) -> BoundaryPoint | None:
+        return self.elements[-1].end
+
+    def boundary_states(self) -> ca.SX:
+        """States at all element boundaries, shape (N_FE + 1, n_x)."""
+        xs = [self.elements[0].x_start] + [e.x_end for e in self.elements]
+        return ca.horzcat(*xs).T
+
+    def stage_block(self, name: str) -> ca.SX:
+        """Stacked stage values of one algebraic block, shape (N_FE * n_s, size)."""
+        return ca.horzcat(*[s.alg[name] for e in self.elements for s in e.stages]).T
+
+    def stage_states(self) -> ca.SX:
+        return ca.horzcat(*[s.x for e in self.elements for s in e.stages]).T
+
+    def step_sizes(self) -> ca.SX:
+        return ca.vertcat(*[e.h for e in self.elements])
+
+
+def stack(blocks: Sequence[ca.SX]) -> ca.SX:
+    """Vertically stack a sequence of SX blocks (empty-safe)."""
+    return ca.vertcat(*blocks) if blocks else ca.SX(0, 1)

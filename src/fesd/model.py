@@ -1,0 +1,297 @@
+"""Filippov models: what the user writes.
+
+A piecewise smooth system (PSS) is given by switching functions ``c(x)``, a
+sign matrix ``S`` and one vector field per region,
+
+    xdot = f_i(x, u)   for x in R_i = { x : S_ij c_j(x) > 0 for all j },
+
+and is understood in Filippov's sense on the region boundaries. A model may
+be a sum of independent subsystems plus a smooth part,
+``xdot = f0(x, u) + sum_k F^k(x, u) theta^k``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+__all__ = ["FilippovModel", "FilippovSubsystem", "as_column"]
+
+
+def as_column(expr: ca.SX | float | Sequence[float], name: str) -> ca.SX:
+    """Turn a scalar, list or CasADi expression into an ``SX`` column vector."""
+    if isinstance(expr, ca.MX):
+        raise ValueError(f"{name}: expected a CasADi SX expression, got MX")
+    if isinstance(expr, ca.SX):
+        out = expr
+    elif isinstance(expr, ca.DM):
+        out = ca.SX(expr)
+    elif isinstance(expr, (list, tuple)):
+        out = ca.vertcat(*[as_column(e, f"{name}[{i}]") for i, e in enumerate(expr)])
+    else:
+        try:
+            arr = np.asarray(expr, dtype=float)
+        except (TypeError, ValueError) as err:
+            raise ValueError(
+                f"{name}: expected a CasADi SX expression or numbers, got {type(expr).__name__}"
+            ) from err
+        out = ca.SX(ca.DM(arr.reshape(-1, 1)))
+    if out.size2() != 1:
+        if out.size1() == 1:
+            out = out.T
+        else:
+            raise ValueError(f"{name}: expected a vector, got shape {out.shape}")
+    _check_finite_constants(out, name)
+    return out
+
+
+def _check_finite_constants(expr: ca.SX, name: str) -> None:
+    # Constant entries are the only place a user can write inf/nan by accident.
+    for k in range(expr.numel()):
+        e = expr[k]
+        if e.is_constant() and not np.isfinite(float(ca.DM(e))):
+            raise ValueError(f"{name}: entry {k} is not finite ({float(ca.DM(e))})")
+
+
+def _symbols(expr: ca.SX) -> set[str]:
+    return {str(s) for s in ca.symvar(expr)}
+
+
+@dataclass(frozen=True)
+class FilippovSubsystem:
+    """One Filippov subsystem ``F(x, u) theta`` with its switching functions.
+
+    Parameters
+    ----------
+    c : SX, shape (m,)
+        Switching functions.
+    S : ndarray, shape (n_f, m)
+        Sign matrix with entries +1/-1; row ``i`` defines region
+        ``R_i = {x : S_ij c_j(x) > 0}``. Rows must be distinct.
+    fields : tuple of SX, each shape (n_x,)
+        Vector field of each region, in the order of the rows of ``S``.
+    """
+
+    c: ca.SX
+    S: np.ndarray
+    fields: tuple[ca.SX, ...]
+
+    @property
+    def n_c(self) -> int:
+        return int(self.c.numel())
+
+    @property
+    def n_f(self) -> int:
+        return len(self.fields)
+
+    @property
+    def F(self) -> ca.SX:
+        """Matrix ``[f_1, ..., f_nf]`` of shape (n_x, n_f)."""
+        return ca.horzcat(*self.fields)
+
+
+class FilippovModel:
+    """A Filippov system ``xdot = f0(x, u) + sum_k F^k(x, u) theta^k``.
+
+    The single-switching-function case is a one-liner::
+
+        x = ca.SX.sym("x")
+        model = FilippovModel(x, c=x, fields=[1.0, 3.0])  # xdot = 1 if x > 0, 3 if x < 0
+
+    With one switching function and two fields, ``S`` defaults to
+    ``[[1], [-1]]``: the first field acts where ``c > 0``, the second where
+    ``c < 0``. With ``m`` switching functions and ``2**m`` fields, ``S``
+    defaults to all sign combinations in binary order with ``+1`` first
+    (``[[1, 1], [1, -1], [-1, 1], [-1, -1]]`` for ``m = 2``).
+
+    Parameters
+    ----------
+    x : SX, shape (n_x,)
+        Differential states (purely symbolic).
+    c, fields, S
+        One subsystem given directly (see `FilippovSubsystem`). Mutually
+        exclusive with ``subsystems``.
+    subsystems : sequence of (c, fields) or (c, fields, S) tuples
+        Several independent Filippov subsystems whose contributions add up.
+    u : SX, optional
+        Controls (purely symbolic).
+    p : SX, optional
+        Parameters (purely symbolic).
+    f0 : SX, shape (n_x,), optional
+        Smooth part of the right-hand side, default zero.
+    name : str
+        Used in messages and plots.
+
+    Raises
+    ------
+    ValueError
+        Naming the argument: ``S`` not +-1, rows not distinct, row count not
+        equal to the number of fields, field dimension not ``len(x)``,
+        ``c`` or a field depending on symbols that are not states, controls
+        or parameters, non-finite constants.
+    """
+
+    def __init__(
+        self,
+        x: ca.SX,
+        *,
+        c: ca.SX | Sequence | None = None,
+        fields: Sequence | None = None,
+        S: Sequence | np.ndarray | None = None,
+        subsystems: Sequence[tuple] | None = None,
+        u: ca.SX | None = None,
+        p: ca.SX | None = None,
+        f0: ca.SX | Sequence | None = None,
+        name: str = "model",
+    ) -> None:
+        self.name = name
+        self.x = _symbolic_vector(x, "x")
+        self.u = _symbolic_vector(u, "u") if u is not None else ca.SX(0, 1)
+        self.p = _symbolic_vector(p, "p") if p is not None else ca.SX(0, 1)
+        names = [str(s) for s in ca.symvar(ca.vertcat(self.x, self.u, self.p))]
+        if len(set(names)) != len(names):
+            raise ValueError("x, u, p: symbol names must be distinct across states/controls/params")
+        self._allowed = set(names)
+
+        if subsystems is not None and (c is not None or fields is not None or S is not None):
+            raise ValueError("subsystems: give either c/fields/S or subsystems, not both")
+        if subsystems is None:
+            if c is None or fields is None:
+                raise ValueError("c, fields: a model needs switching functions and fields")
+            subsystems = [(c, fields, S)]
+        if len(subsystems) == 0:
+            raise ValueError("subsystems: at least one Filippov subsystem is required")
+        self.subsystems: tuple[FilippovSubsystem, ...] = tuple(
+            self._make_subsystem(spec, k, len(subsystems)) for k, spec in enumerate(subsystems)
+        )
+
+        if f0 is None:
+            self.f0 = ca.SX.zeros(self.n_x, 1)
+        else:
+            self.f0 = self._field(f0, "f0")
+
+    # -- construction helpers -------------------------------------------------
+
+    def _make_subsystem(self, spec: tuple, k: int, n_sub: int) -> FilippovSubsystem:
+        prefix = f"subsystems[{k}]." if n_sub > 1 else ""
+        if not isinstance(spec, (tuple, list)) or len(spec) not in (2, 3):
+            raise ValueError(f"subsystems[{k}]: expected a tuple (c, fields) or (c, fields, S)")
+        c_raw, fields_raw = spec[0], spec[1]
+        S_raw = spec[2] if len(spec) == 3 else None
+        c = as_column(c_raw, f"{prefix}c")
+        if c.numel() == 0:
+            raise ValueError(f"{prefix}c: at least one switching function is required")
+        self._check_dependencies(c, f"{prefix}c")
+        if isinstance(fields_raw, (ca.SX, np.ndarray)) or not isinstance(fields_raw, (list, tuple)):
+            raise ValueError(f"{prefix}fields: expected a list with one vector field per region")
+        fields = tuple(self._field(f, f"{prefix}fields[{i}]") for i, f in enumerate(fields_raw))
+        m = int(c.numel())
+        if S_raw is None and len(fields) != 2**m:
+            raise ValueError(
+                f"{prefix}S: must be given when the number of fields ({len(fields)}) is not "
+                f"2**len(c) = {2**m}"
+            )
+        S = _default_sign_matrix(m) if S_raw is None else _sign_matrix(S_raw, f"{prefix}S")
+        if S.shape[1] != m:
+            raise ValueError(
+                f"{prefix}S: expected {m} columns (one per switching function), got {S.shape[1]}"
+            )
+        if S.shape[0] != len(fields):
+            raise ValueError(
+                f"{prefix}S: has {S.shape[0]} rows but {len(fields)} fields were given; "
+                "expected one row per field"
+            )
+        return FilippovSubsystem(c=c, S=S, fields=fields)
+
+    def _field(self, f: ca.SX | Sequence, name: str) -> ca.SX:
+        col = as_column(f, name)
+        if col.numel() != self.n_x:
+            raise ValueError(f"{name}: expected dimension len(x) = {self.n_x}, got {col.numel()}")
+        self._check_dependencies(col, name)
+        return col
+
+    def _check_dependencies(self, expr: ca.SX, name: str) -> None:
+        foreign = _symbols(expr) - self._allowed
+        if foreign:
+            raise ValueError(
+                f"{name}: depends on {sorted(foreign)}, which are not states, controls or "
+                "parameters of the model"
+            )
+
+    # -- sizes and accessors --------------------------------------------------
+
+    @property
+    def n_x(self) -> int:
+        return int(self.x.numel())
+
+    @property
+    def n_u(self) -> int:
+        return int(self.u.numel())
+
+    @property
+    def n_p(self) -> int:
+        return int(self.p.numel())
+
+    @property
+    def n_theta(self) -> int:
+        """Total number of Filippov multipliers over all subsystems."""
+        return sum(s.n_f for s in self.subsystems)
+
+    @property
+    def n_c(self) -> int:
+        return sum(s.n_c for s in self.subsystems)
+
+    def rhs(self, thetas: Sequence[ca.SX]) -> ca.SX:
+        """``f0 + sum_k F^k theta^k`` for given multiplier vectors."""
+        out = self.f0
+        for sub, theta in zip(self.subsystems, thetas, strict=True):
+            out = out + ca.mtimes(sub.F, theta)
+        return out
+
+    def __repr__(self) -> str:
+        subs = ", ".join(f"(m={s.n_c}, n_f={s.n_f})" for s in self.subsystems)
+        return (
+            f"FilippovModel({self.name!r}, n_x={self.n_x}, n_u={self.n_u}, n_p={self.n_p}, "
+            f"subsystems=[{subs}])"
+        )
+
+
+def _symbolic_vector(v: ca.SX, name: str) -> ca.SX:
+    if not isinstance(v, ca.SX):
+        raise ValueError(f"{name}: expected a CasADi SX symbol vector, got {type(v).__name__}")
+    if v.size2() != 1:
+        if v.size1() == 1:
+            v = v.T
+        else:
+            raise ValueError(f"{name}: expected a column vector, got shape {v.shape}")
+    if v.numel() > 0 and not v.is_valid_input():
+        raise ValueError(f"{name}: must be purely symbolic (e.g. ca.SX.sym('{name}', n))")
+    return v
+
+
+def _sign_matrix(S: Sequence | np.ndarray, name: str) -> np.ndarray:
+    try:
+        arr = np.atleast_2d(np.asarray(S, dtype=float))
+    except (TypeError, ValueError) as err:
+        raise ValueError(f"{name}: expected a matrix of +1/-1 entries") from err
+    if arr.ndim != 2:
+        raise ValueError(f"{name}: expected a 2-D matrix, got {arr.ndim} dimensions")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name}: entries must be finite (+1 or -1)")
+    if not np.all(np.abs(arr) == 1.0):
+        raise ValueError(f"{name}: entries must be +1 or -1, got {sorted(set(arr.ravel()))}")
+    if len({tuple(r) for r in arr}) != arr.shape[0]:
+        raise ValueError(f"{name}: rows must be distinct (each row defines one region)")
+    out = arr.astype(int)
+    out.setflags(write=False)
+    return out
+
+
+def _default_sign_matrix(m: int) -> np.ndarray:
+    rows = [[1 - 2 * ((i >> (m - 1 - j)) & 1) for j in range(m)] for i in range(2**m)]
+    out = np.array(rows, dtype=int)
+    out.setflags(write=False)
+    return out

@@ -1,0 +1,298 @@
+"""The relaxation homotopy for MPCCs [MPCC]: a sequence of warm-started NLPs.
+
+``sigma_{k+1} = kappa sigma_k`` from ``sigma_0`` until the complementarity
+residual ``max_i min(|G_i|, |H_i|)`` meets ``comp_tol``. Each NLP starts from
+the previous solution, primal *and* dual. The NLP solver is built once per
+MPCC; ``sigma`` and the MPCC parameters are NLP parameters.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+
+import casadi as ca
+import numpy as np
+
+from fesd.mpcc.problem import Mpcc
+from fesd.mpcc.relaxations import RELAXATIONS, relax
+
+__all__ = ["HomotopyOptions", "HomotopySolver", "MpccResult", "NlpSolveStats"]
+
+_IPOPT_SUCCESS = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+
+
+def _positive(name: str, value: object, *, integer: bool = False, allow_inf: bool = False) -> None:
+    ok_type = isinstance(value, int) if integer else isinstance(value, (int, float))
+    if isinstance(value, bool) or not ok_type:
+        kind = "an integer" if integer else "a number"
+        raise ValueError(f"{name}: expected {kind} > 0, got {value!r}")
+    if value != value or value <= 0 or (math.isinf(value) and not allow_inf):
+        raise ValueError(
+            f"{name}: expected a {'' if allow_inf else 'finite '}value > 0, got {value!r}"
+        )
+
+
+@dataclass(frozen=True)
+class HomotopyOptions:
+    """Options of the MPCC homotopy.
+
+    Parameters
+    ----------
+    relaxation : str
+        One of `fesd.mpcc.relaxations.RELAXATIONS`.
+    sigma_0 : float
+        First relaxation parameter.
+    kappa : float
+        Reduction factor, ``0 < kappa < 1``.
+    comp_tol : float
+        Stop as soon as ``max_i min(|G_i|, |H_i|) <= comp_tol``.
+    max_homotopy_iter : int
+        At most this many NLPs per homotopy.
+    nlp_tol : float
+        IPOPT's ``tol`` for every NLP.
+    max_iter : int
+        IPOPT iteration limit per NLP.
+    max_cpu_time : float
+        IPOPT CPU-time limit per NLP, seconds.
+    time_limit : float
+        Wall-clock limit of one homotopy, seconds, checked between NLPs
+        (``max_cpu_time`` bounds each NLP).
+    warm_start_duals : bool
+        Pass the previous multipliers to the next NLP.
+    ipopt_options : mapping
+        Further IPOPT options (names as in IPOPT's documentation).
+    jit : bool
+        Compile the NLP functions with CasADi's JIT (needs a C compiler).
+    """
+
+    relaxation: str = "scholtes"
+    sigma_0: float = 1.0
+    kappa: float = 0.1
+    comp_tol: float = 1e-9
+    max_homotopy_iter: int = 20
+    nlp_tol: float = 1e-10
+    max_iter: int = 1000
+    max_cpu_time: float = 60.0
+    time_limit: float = math.inf
+    warm_start_duals: bool = True
+    ipopt_options: Mapping[str, object] = field(default_factory=dict)
+    jit: bool = False
+
+    def __post_init__(self) -> None:
+        if self.relaxation not in RELAXATIONS:
+            raise ValueError(
+                f"relaxation: expected one of {list(RELAXATIONS)}, got {self.relaxation!r}"
+            )
+        _positive("sigma_0", self.sigma_0)
+        _positive("kappa", self.kappa)
+        if self.kappa >= 1:
+            raise ValueError(f"kappa: expected a value in (0, 1), got {self.kappa!r}")
+        _positive("comp_tol", self.comp_tol)
+        _positive("max_homotopy_iter", self.max_homotopy_iter, integer=True)
+        _positive("nlp_tol", self.nlp_tol)
+        _positive("max_iter", self.max_iter, integer=True)
+        _positive("max_cpu_time", self.max_cpu_time, allow_inf=True)
+        _positive("time_limit", self.time_limit, allow_inf=True)
+        if not isinstance(self.ipopt_options, Mapping):
+            raise ValueError("ipopt_options: expected a mapping of IPOPT option names to values")
+        # Freeze a private copy: options are immutable per problem.
+        object.__setattr__(self, "ipopt_options", dict(self.ipopt_options))
+
+
+@dataclass(frozen=True)
+class NlpSolveStats:
+    """One NLP of the homotopy."""
+
+    sigma: float
+    comp_residual: float
+    iterations: int
+    cpu_time: float
+    status: str
+    success: bool
+
+
+@dataclass(frozen=True)
+class MpccResult:
+    """Outcome of an MPCC solve.
+
+    ``status`` is ``"solved"`` (complementarity met, NLPs converged),
+    ``"failed"`` (an NLP failed), ``"not_converged"`` (homotopy ended above
+    ``comp_tol``) or ``"time_limit"``.
+    """
+
+    w: np.ndarray
+    f: float
+    comp_residual: float
+    status: str
+    message: str
+    lam_x: np.ndarray
+    lam_g: np.ndarray
+    nlp_stats: tuple[NlpSolveStats, ...]
+    cpu_time: float
+
+    @property
+    def success(self) -> bool:
+        return self.status == "solved"
+
+    @property
+    def n_nlp(self) -> int:
+        return len(self.nlp_stats)
+
+    @property
+    def iterations(self) -> int:
+        return sum(s.iterations for s in self.nlp_stats)
+
+
+class HomotopySolver:
+    """Solves one `Mpcc` by a relaxation homotopy; build once, call `solve` many times."""
+
+    def __init__(self, mpcc: Mpcc, options: HomotopyOptions | None = None) -> None:
+        self.mpcc = mpcc
+        self.options = options or HomotopyOptions()
+        opts = self.options
+        nlp = relax(mpcc, opts.relaxation)
+        self._lbg, self._ubg = nlp.lbg, nlp.ubg
+        base = {
+            "print_level": 0,
+            "tol": opts.nlp_tol,
+            "max_iter": opts.max_iter,
+            "max_cpu_time": opts.max_cpu_time,
+            "sb": "yes",
+            # IPOPT's default relaxes bounds by 1e-8, which caps the reachable
+            # complementarity residual far above comp_tol.
+            "bound_relax_factor": 0.0,
+            **opts.ipopt_options,
+        }
+        casadi_opts: dict = {"print_time": False, "error_on_fail": False}
+        if opts.jit:
+            casadi_opts.update({"jit": True, "compiler": "shell", "jit_options": {"flags": "-O2"}})
+        problem = {"x": nlp.x, "p": nlp.p, "f": nlp.f, "g": nlp.g}
+        self._cold = ca.nlpsol("homotopy_cold", "ipopt", problem, {**casadi_opts, "ipopt": base})
+        # Later homotopy steps start close to the solution: a warm interior
+        # point and a small barrier parameter avoid walking back to the centre.
+        warm = {
+            **base,
+            "warm_start_init_point": "yes",
+            "warm_start_bound_push": 1e-9,
+            "warm_start_bound_frac": 1e-9,
+            "warm_start_slack_bound_push": 1e-9,
+            "warm_start_slack_bound_frac": 1e-9,
+            "warm_start_mult_bound_push": 1e-9,
+            "mu_init": 1e-5,
+            **opts.ipopt_options,
+        }
+        self._warm = ca.nlpsol("homotopy_warm", "ipopt", problem, {**casadi_opts, "ipopt": warm})
+        self._n_g = int(nlp.g.numel())
+
+    def solve(
+        self,
+        w0: np.ndarray | None = None,
+        p: np.ndarray | None = None,
+        *,
+        lam_x0: np.ndarray | None = None,
+        lam_g0: np.ndarray | None = None,
+        lbw: np.ndarray | None = None,
+        ubw: np.ndarray | None = None,
+        sigma_0: float | None = None,
+        finisher: Callable[[np.ndarray, float], np.ndarray | None] | None = None,
+        finish_below: float = 0.0,
+    ) -> MpccResult:
+        """Run the homotopy from ``w0`` (default: the MPCC's ``w0``).
+
+        ``lam_x0, lam_g0`` warm-start the first NLP's multipliers (then the
+        warm-start solver is used from the first NLP on); ``lbw, ubw``
+        override the variable bounds; ``sigma_0`` the first relaxation.
+        ``finisher(w, residual)``, called after every NLP whose residual is
+        below ``finish_below``, may return an exactly complementary point
+        (e.g. from a branch solve) that ends the homotopy early.
+        """
+        opts = self.options
+        mpcc = self.mpcc
+        w = np.array(mpcc.w0 if w0 is None else w0, dtype=float)
+        p_val = np.array(mpcc.p0 if p is None else p, dtype=float)
+        lbx = mpcc.lbw if lbw is None else lbw
+        ubx = mpcc.ubw if ubw is None else ubw
+        lam_x = np.zeros(mpcc.n_w) if lam_x0 is None else np.array(lam_x0, dtype=float)
+        lam_g = np.zeros(self._n_g) if lam_g0 is None else np.array(lam_g0, dtype=float)
+        warm = lam_x0 is not None and lam_g0 is not None
+        sigma = opts.sigma_0 if sigma_0 is None else float(sigma_0)
+
+        t_start = time.perf_counter()
+        stats: list[NlpSolveStats] = []
+        status, message, f_val = "not_converged", "", math.nan
+        residual = math.inf
+        for _ in range(opts.max_homotopy_iter):
+            remaining = opts.time_limit - (time.perf_counter() - t_start)
+            if remaining <= 0:
+                status, message = "time_limit", f"time limit of {opts.time_limit} s reached"
+                break
+            solver = self._warm if warm else self._cold
+            sol = solver(
+                x0=w,
+                p=np.concatenate([p_val, [sigma]]),
+                lbx=lbx,
+                ubx=ubx,
+                lbg=self._lbg,
+                ubg=self._ubg,
+                lam_x0=lam_x,
+                lam_g0=lam_g,
+            )
+            st = solver.stats()
+            ipopt_status = str(st.get("return_status", "unknown"))
+            ok = ipopt_status in _IPOPT_SUCCESS
+            w_new = np.asarray(sol["x"], dtype=float).ravel()
+            res_new = mpcc.complementarity_residual(w_new, p_val)
+            stats.append(
+                NlpSolveStats(
+                    sigma=sigma,
+                    comp_residual=res_new,
+                    iterations=int(st.get("iter_count", 0)),
+                    cpu_time=float(st.get("t_wall_total", math.nan)),
+                    status=ipopt_status,
+                    success=ok,
+                )
+            )
+            if not ok:
+                status = "time_limit" if "CpuTime" in ipopt_status else "failed"
+                message = f"IPOPT returned {ipopt_status} at sigma = {sigma:.3g}"
+                if res_new < residual:
+                    w, residual = w_new, res_new
+                break
+            w, residual = w_new, res_new
+            f_val = float(sol["f"])
+            if opts.warm_start_duals:
+                lam_x = np.asarray(sol["lam_x"], dtype=float).ravel()
+                lam_g = np.asarray(sol["lam_g"], dtype=float).ravel()
+                warm = True
+            if residual <= opts.comp_tol:
+                status = "solved"
+                message = f"complementarity residual {residual:.2e} <= {opts.comp_tol:.1e}"
+                break
+            if finisher is not None and residual <= finish_below:
+                finished = finisher(w, residual)
+                if finished is not None:
+                    w = np.asarray(finished, dtype=float)
+                    residual = mpcc.complementarity_residual(w, p_val)
+                    f_val = mpcc.objective_value(w, p_val)
+                    status, message = "solved", "finished by a branch solve"
+                    break
+            sigma *= opts.kappa
+        else:
+            message = (
+                f"{opts.max_homotopy_iter} NLPs solved, complementarity residual "
+                f"{residual:.2e} > {opts.comp_tol:.1e}"
+            )
+        return MpccResult(
+            w=w,
+            f=f_val if math.isfinite(f_val) else mpcc.objective_value(w, p_val),
+            comp_residual=residual,
+            status=status,
+            message=message,
+            lam_x=lam_x,
+            lam_g=lam_g,
+            nlp_stats=tuple(stats),
+            cpu_time=time.perf_counter() - t_start,
+        )

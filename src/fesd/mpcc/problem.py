@@ -1,0 +1,154 @@
+"""Programs with complementarity constraints (MPCCs): data and NOSBENCH I/O.
+
+min f(w, p)  s.t.  lbw <= w <= ubw,  lbg <= g(w, p) <= ubg,
+                   0 <= G(w, p)  ⟂  H(w, p) >= 0.
+"""
+
+from __future__ import annotations
+
+import gzip
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+
+__all__ = ["Mpcc", "load_nosbench"]
+
+
+def _vector(value: np.ndarray | list | float, n: int, name: str, *, allow_inf: bool) -> np.ndarray:
+    arr = np.asarray(value, dtype=float).ravel()
+    if arr.size == 1 and n != 1:
+        arr = np.full(n, float(arr[0]))
+    if arr.shape != (n,):
+        raise ValueError(f"{name}: expected {n} entries, got {arr.size}")
+    bad = np.isnan(arr) if allow_inf else ~np.isfinite(arr)
+    if np.any(bad):
+        raise ValueError(f"{name}: entry {int(np.flatnonzero(bad)[0])} is not a valid number")
+    arr = arr.copy()
+    arr.setflags(write=False)
+    return arr
+
+
+@dataclass(frozen=True)
+class Mpcc:
+    """An MPCC in CasADi SX form with numeric bounds.
+
+    Parameters
+    ----------
+    w, p : SX column vectors
+        Decision variables and parameters.
+    f : SX scalar
+        Objective.
+    g : SX, with bounds ``lbg <= g <= ubg`` (equalities where equal).
+    G, H : SX of equal length
+        Complementarity pairs ``0 <= G ⟂ H >= 0``.
+    lbw, ubw, w0 : arrays of ``len(w)``; p0 : array of ``len(p)``.
+    """
+
+    w: ca.SX
+    p: ca.SX
+    f: ca.SX
+    g: ca.SX
+    lbg: np.ndarray
+    ubg: np.ndarray
+    G: ca.SX
+    H: ca.SX
+    lbw: np.ndarray
+    ubw: np.ndarray
+    w0: np.ndarray
+    p0: np.ndarray
+    name: str = "mpcc"
+    _functions: dict = field(default_factory=dict, init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        n_w, n_g = int(self.w.numel()), int(self.g.numel())
+        set_ = object.__setattr__
+        set_(self, "lbw", _vector(self.lbw, n_w, "lbw", allow_inf=True))
+        set_(self, "ubw", _vector(self.ubw, n_w, "ubw", allow_inf=True))
+        set_(self, "w0", _vector(self.w0, n_w, "w0", allow_inf=False))
+        set_(self, "p0", _vector(self.p0, int(self.p.numel()), "p0", allow_inf=False))
+        set_(self, "lbg", _vector(self.lbg, n_g, "lbg", allow_inf=True))
+        set_(self, "ubg", _vector(self.ubg, n_g, "ubg", allow_inf=True))
+        if self.G.numel() != self.H.numel():
+            raise ValueError(f"G, H: sizes differ ({self.G.numel()} vs {self.H.numel()})")
+        if np.any(self.lbw > self.ubw):
+            raise ValueError(f"lbw: exceeds ubw at index {int(np.argmax(self.lbw > self.ubw))}")
+        if np.any(self.lbg > self.ubg):
+            raise ValueError(f"lbg: exceeds ubg at index {int(np.argmax(self.lbg > self.ubg))}")
+
+    @property
+    def n_w(self) -> int:
+        return int(self.w.numel())
+
+    @property
+    def n_comp(self) -> int:
+        return int(self.G.numel())
+
+    def _function(self, key: str, outputs: list[ca.SX]) -> ca.Function:
+        if key not in self._functions:
+            self._functions[key] = ca.Function(key, [self.w, self.p], outputs)
+        return self._functions[key]
+
+    def complementarity_values(self, w: np.ndarray, p: np.ndarray | None = None):
+        """``(G(w, p), H(w, p))`` as arrays."""
+        fn = self._function("GH", [self.G, self.H])
+        G, H = fn(w, self.p0 if p is None else p)
+        return np.asarray(G, dtype=float).ravel(), np.asarray(H, dtype=float).ravel()
+
+    def complementarity_residual(self, w: np.ndarray, p: np.ndarray | None = None) -> float:
+        """``max_i min(|G_i|, |H_i|)`` (0 for an MPCC without pairs)."""
+        G, H = self.complementarity_values(w, p)
+        if G.size == 0:
+            return 0.0
+        return float(np.max(np.minimum(np.abs(G), np.abs(H))))
+
+    def constraint_violation(self, w: np.ndarray, p: np.ndarray | None = None) -> float:
+        """Largest violation of the bounds on ``w``, ``g``, and of ``G, H >= 0``."""
+        w = np.asarray(w, dtype=float).ravel()
+        viol = [np.max(np.maximum(self.lbw - w, 0.0), initial=0.0)]
+        viol.append(np.max(np.maximum(w - self.ubw, 0.0), initial=0.0))
+        g = np.asarray(self._function("g", [self.g])(w, self.p0 if p is None else p)).ravel()
+        viol.append(np.max(np.maximum(self.lbg - g, 0.0), initial=0.0))
+        viol.append(np.max(np.maximum(g - self.ubg, 0.0), initial=0.0))
+        G, H = self.complementarity_values(w, p)
+        viol.append(np.max(np.maximum(-G, 0.0), initial=0.0))
+        viol.append(np.max(np.maximum(-H, 0.0), initial=0.0))
+        return float(max(viol))
+
+    def objective_value(self, w: np.ndarray, p: np.ndarray | None = None) -> float:
+        return float(self._function("f", [self.f])(w, self.p0 if p is None else p))
+
+
+def load_nosbench(path: str | Path) -> Mpcc:
+    """Read one NOSBENCH problem (``.json`` or ``.json.gz``) as an `Mpcc`.
+
+    Uses ``augmented_objective_fun`` as the objective, as the suite prescribes.
+    """
+    path = Path(path)
+    opener = gzip.open if path.suffix == ".gz" else open
+    with opener(path, "rt") as fh:
+        data = json.load(fh)
+    w = ca.SX.deserialize(data["w"])
+    p = ca.SX.deserialize(data["p"])
+
+    def call(key: str) -> ca.SX:
+        return ca.Function.deserialize(data[key])(w, p)
+
+    name = path.name.removesuffix(".gz").removesuffix(".json")
+    return Mpcc(
+        w=w,
+        p=p,
+        f=call("augmented_objective_fun"),
+        g=call("g_fun"),
+        lbg=np.asarray(data["lbg"], dtype=float),
+        ubg=np.asarray(data["ubg"], dtype=float),
+        G=call("G_fun"),
+        H=call("H_fun"),
+        lbw=np.asarray(data["lbw"], dtype=float),
+        ubw=np.asarray(data["ubw"], dtype=float),
+        w0=np.asarray(data["w0"], dtype=float),
+        p0=np.asarray(data["p0"], dtype=float),
+        name=name,
+    )

@@ -1,0 +1,6 @@
+"""Dynamic complementarity reformulations of a Filippov model."""
+
+from fesd.reformulation.base import PointAlgebraics, Reformulation, StageAlgebraics
+from fesd.reformulation.stewart import StewartReformulation
+
+__all__ = ["PointAlgebraics", "Reformulation", "StageAlgebraics", "StewartReformulation"]

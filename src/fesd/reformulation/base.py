@@ -1,0 +1,96 @@
+"""The interface every DCS reformulation provides to the discretisation.
+
+A reformulation turns the Filippov inclusion into algebraic variables and
+conditions at two kinds of points of a finite element:
+
+* *stage points* (RK stages), where the dynamics are evaluated and both
+  sides of the complementarity live (Stewart: ``theta`` and ``lambda``);
+* *boundary points* (element boundaries), where only the continuous
+  multipliers live (Stewart: ``lambda`` and ``mu``).
+
+Cross complementarity pairs the *stage side* of every stage with the
+*point side* of every stage and boundary point of the same element.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+__all__ = ["PointAlgebraics", "Reformulation", "StageAlgebraics", "VarSpec"]
+
+
+@dataclass(frozen=True)
+class VarSpec:
+    """Name, size, bounds and default initial value of one block of variables."""
+
+    name: str
+    size: int
+    lb: float
+    ub: float
+    init: float
+
+
+#: Values of a point's algebraic variables by block name (SX or numbers).
+StageAlgebraics = Mapping[str, ca.SX]
+PointAlgebraics = Mapping[str, ca.SX]
+
+
+class Reformulation(ABC):
+    """A dynamic complementarity system (DCS) for a `FilippovModel`."""
+
+    name: str
+
+    @abstractmethod
+    def stage_layout(self) -> tuple[VarSpec, ...]:
+        """Algebraic variable blocks of one stage point."""
+
+    @abstractmethod
+    def point_layout(self) -> tuple[VarSpec, ...]:
+        """Algebraic variable blocks of one boundary point."""
+
+    @abstractmethod
+    def rhs(self, x: ca.SX, u: ca.SX, p: ca.SX, alg: StageAlgebraics) -> ca.SX:
+        """State derivative at a stage point."""
+
+    @abstractmethod
+    def stage_conditions(self, x: ca.SX, p: ca.SX, alg: StageAlgebraics) -> ca.SX:
+        """Algebraic equations (``= 0``) at a stage point."""
+
+    @abstractmethod
+    def point_conditions(self, x: ca.SX, p: ca.SX, alg: PointAlgebraics) -> ca.SX:
+        """Algebraic equations (``= 0``) at a boundary point."""
+
+    @abstractmethod
+    def stage_side(self, alg: StageAlgebraics) -> ca.SX:
+        """Stage side of the complementarity (Stewart: ``theta``)."""
+
+    @abstractmethod
+    def point_side(self, alg: StageAlgebraics | PointAlgebraics) -> ca.SX:
+        """Point side of the complementarity (Stewart: ``lambda``)."""
+
+    @abstractmethod
+    def point_values(self, x: np.ndarray, p: np.ndarray) -> dict[str, np.ndarray]:
+        """Boundary multipliers of a known state (used for the initial point)."""
+
+    @abstractmethod
+    def switch_indicator(
+        self,
+        back_stage: ca.SX,
+        back_point: ca.SX,
+        fwd_stage: ca.SX,
+        fwd_point: ca.SX,
+    ) -> ca.SX:
+        """``upsilon`` of [FESD (31)] from per-element sums of both sides.
+
+        Zero in some component exactly when the active set changes across
+        the boundary between the backward and the forward element.
+        """
+
+    @abstractmethod
+    def filippov_multipliers(self, alg: StageAlgebraics) -> ca.SX:
+        """Convex-combination weights ``theta`` of all regions, concatenated."""

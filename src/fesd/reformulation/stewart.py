@@ -1,0 +1,129 @@
+"""Stewart's reformulation of a Filippov system [FESD (8)].
+
+With the indicator ``g(x) = -S c(x)`` (smallest entry marks the active
+region), the Filippov weights ``theta`` solve ``min g^T theta`` over the
+unit simplex; its KKT conditions give, per subsystem,
+
+    xdot = f0 + F theta,   0 = g(x) - lambda - mu e,   1 = e^T theta,
+    0 <= theta  ⟂  lambda >= 0.
+
+``lambda = g - min(g) e`` and ``mu = min(g)`` are continuous in time; that
+is what lets FESD locate switches through the boundary values of lambda.
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+
+from fesd.model import FilippovModel
+from fesd.reformulation.base import (
+    PointAlgebraics,
+    Reformulation,
+    StageAlgebraics,
+    VarSpec,
+)
+
+__all__ = ["StewartReformulation"]
+
+_INF = float("inf")
+
+
+class StewartReformulation(Reformulation):
+    """Stewart DCS of a `FilippovModel` (one ``theta, lambda, mu`` block per subsystem).
+
+    Blocks: ``theta`` and ``lambda`` have ``n_theta = sum_k n_f^k`` entries
+    (subsystems concatenated), ``mu`` has one entry per subsystem.
+    """
+
+    name = "stewart"
+
+    def __init__(self, model: FilippovModel) -> None:
+        self.model = model
+        self._n_theta = model.n_theta
+        self._n_sub = len(model.subsystems)
+        # Offsets of each subsystem inside the concatenated theta/lambda.
+        sizes = [s.n_f for s in model.subsystems]
+        self._offsets = np.concatenate([[0], np.cumsum(sizes)]).astype(int)
+        g = ca.vertcat(*[-ca.mtimes(ca.DM(s.S.astype(float)), s.c) for s in model.subsystems])
+        self._g = ca.Function("g", [model.x, model.p], [g], ["x", "p"], ["g"])
+        self._F = [
+            ca.Function(f"F{k}", [model.x, model.u, model.p], [s.F])
+            for k, s in enumerate(model.subsystems)
+        ]
+        self._f0 = ca.Function("f0", [model.x, model.u, model.p], [model.f0])
+
+    @property
+    def n_theta(self) -> int:
+        return self._n_theta
+
+    def _split(self, v: ca.SX) -> list[ca.SX]:
+        o = self._offsets
+        return [v[int(o[k]) : int(o[k + 1])] for k in range(self._n_sub)]
+
+    def indicator(self, x: ca.SX, p: ca.SX) -> ca.SX:
+        """``g(x) = -S c(x)``, all subsystems stacked."""
+        return self._g(x, p)
+
+    def stage_layout(self) -> tuple[VarSpec, ...]:
+        n, k = self._n_theta, self._n_sub
+        return (
+            VarSpec("theta", n, 0.0, _INF, 1.0 / max(n, 1)),
+            VarSpec("lam", n, 0.0, _INF, 1.0),
+            VarSpec("mu", k, -_INF, _INF, 0.0),
+        )
+
+    def point_layout(self) -> tuple[VarSpec, ...]:
+        return (
+            VarSpec("lam", self._n_theta, 0.0, _INF, 1.0),
+            VarSpec("mu", self._n_sub, -_INF, _INF, 0.0),
+        )
+
+    def rhs(self, x: ca.SX, u: ca.SX, p: ca.SX, alg: StageAlgebraics) -> ca.SX:
+        out = self._f0(x, u, p)
+        for F, theta in zip(self._F, self._split(alg["theta"]), strict=True):
+            out = out + ca.mtimes(F(x, u, p), theta)
+        return out
+
+    def _lp_stationarity(self, x: ca.SX, p: ca.SX, lam: ca.SX, mu: ca.SX) -> ca.SX:
+        parts = []
+        for k, (g_k, lam_k) in enumerate(
+            zip(self._split(self._g(x, p)), self._split(lam), strict=True)
+        ):
+            parts.append(g_k - lam_k - mu[k])
+        return ca.vertcat(*parts)
+
+    def stage_conditions(self, x: ca.SX, p: ca.SX, alg: StageAlgebraics) -> ca.SX:
+        sums = [ca.sum1(t) - 1 for t in self._split(alg["theta"])]
+        return ca.vertcat(self._lp_stationarity(x, p, alg["lam"], alg["mu"]), *sums)
+
+    def point_conditions(self, x: ca.SX, p: ca.SX, alg: PointAlgebraics) -> ca.SX:
+        return self._lp_stationarity(x, p, alg["lam"], alg["mu"])
+
+    def stage_side(self, alg: StageAlgebraics) -> ca.SX:
+        return alg["theta"]
+
+    def point_side(self, alg: StageAlgebraics | PointAlgebraics) -> ca.SX:
+        return alg["lam"]
+
+    def filippov_multipliers(self, alg: StageAlgebraics) -> ca.SX:
+        return alg["theta"]
+
+    def point_values(self, x: np.ndarray, p: np.ndarray) -> dict[str, np.ndarray]:
+        g = np.asarray(self._g(x, p), dtype=float).ravel()
+        lam = np.empty_like(g)
+        mu = np.empty(self._n_sub)
+        for k in range(self._n_sub):
+            sl = slice(int(self._offsets[k]), int(self._offsets[k + 1]))
+            mu[k] = g[sl].min()
+            lam[sl] = g[sl] - mu[k]
+        return {"lam": lam, "mu": mu}
+
+    def switch_indicator(
+        self,
+        back_stage: ca.SX,
+        back_point: ca.SX,
+        fwd_stage: ca.SX,
+        fwd_point: ca.SX,
+    ) -> ca.SX:
+        return back_point * fwd_point + back_stage * fwd_stage

@@ -1,0 +1,127 @@
+"""Result objects of simulation and optimal control (named fields, SciPy style)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["SimResult", "StepStats", "active_sets", "switch_times_of"]
+
+#: A Filippov weight above this counts its region as active. Far above the
+#: complementarity tolerance (1e-9) and far below any genuine weight.
+ACTIVE_THRESHOLD = 1e-6
+
+
+@dataclass(frozen=True)
+class StepStats:
+    """Cost and outcome of one simulation step.
+
+    ``method`` is ``"predicted"`` (active set carried over, solved by Newton
+    on the branch system, no NLP) or ``"homotopy"`` (relaxation homotopy,
+    possibly finished by a branch solve: ``polished``).
+    """
+
+    step: int
+    t_start: float
+    method: str
+    polished: bool
+    nlp_solves: int
+    ipopt_iterations: int
+    newton_iterations: int
+    comp_residual: float
+    cpu_time: float
+    success: bool
+    message: str
+
+
+def active_sets(theta: np.ndarray, threshold: float = ACTIVE_THRESHOLD) -> list[frozenset[int]]:
+    """Active regions per element from stage weights of shape (n_el, n_s, n_theta)."""
+    return [frozenset(np.flatnonzero(th.max(axis=0) > threshold).tolist()) for th in theta]
+
+
+def switch_times_of(t: np.ndarray, sets: list[frozenset[int]]) -> np.ndarray:
+    """Element-boundary times where the active set changes."""
+    return np.array([t[n] for n in range(1, len(sets)) if sets[n] != sets[n - 1]], dtype=float)
+
+
+@dataclass(frozen=True)
+class SimResult:
+    """Result of `fesd.simulate`.
+
+    Attributes
+    ----------
+    t : ndarray, shape (n_el + 1,)
+        All element boundary times.
+    x : ndarray, shape (n_el + 1, n_x)
+        States at ``t``.
+    h : ndarray, shape (n_el,)
+        Element lengths.
+    t_stages : ndarray, shape (n_el, n_s)
+        Times of the RK stage points.
+    x_stages : ndarray, shape (n_el, n_s, n_x)
+        States at the stage points.
+    theta, lam : ndarray, shape (n_el, n_s, n_theta)
+        Filippov weights and Stewart multipliers at the stage points.
+    mu : ndarray, shape (n_el, n_s, n_subsystems)
+    active : list of frozenset
+        Active regions of each element.
+    switch_times : ndarray
+        Times where the active set changes (element boundaries).
+    status : str
+        ``"success"`` or ``"failed"`` (then ``message`` says which step).
+    step_stats : tuple of StepStats
+    build_time, solve_time : float
+        Seconds spent building the step problem once and stepping.
+    """
+
+    t: np.ndarray
+    x: np.ndarray
+    h: np.ndarray
+    t_stages: np.ndarray
+    x_stages: np.ndarray
+    theta: np.ndarray
+    lam: np.ndarray
+    mu: np.ndarray
+    active: list
+    switch_times: np.ndarray
+    status: str
+    message: str
+    step_stats: tuple[StepStats, ...]
+    build_time: float
+    solve_time: float
+
+    @property
+    def success(self) -> bool:
+        return self.status == "success"
+
+    @property
+    def x_final(self) -> np.ndarray:
+        return self.x[-1]
+
+    @property
+    def nlp_solves(self) -> int:
+        return sum(s.nlp_solves for s in self.step_stats)
+
+    @property
+    def ipopt_iterations(self) -> int:
+        return sum(s.ipopt_iterations for s in self.step_stats)
+
+    def summary(self) -> str:
+        """A short human-readable table of the run."""
+        n = len(self.step_stats)
+        predicted = sum(s.method == "predicted" for s in self.step_stats)
+        lines = [
+            f"status          {self.status}: {self.message}",
+            f"steps           {n} ({predicted} predicted, {n - predicted} homotopy)",
+            f"elements        {len(self.h)}",
+            f"t_final         {self.t[-1]:.12g}",
+            "x_final         " + np.array2string(self.x[-1], precision=12, separator=", "),
+            "switch times    " + np.array2string(self.switch_times, precision=12, separator=", "),
+            f"NLP solves      {self.nlp_solves} ({self.nlp_solves / max(n, 1):.2f} per step)",
+            f"IPOPT iters     {self.ipopt_iterations}",
+            f"build time      {1e3 * self.build_time:.1f} ms",
+            f"solve time      {1e3 * self.solve_time:.1f} ms "
+            f"({1e3 * self.solve_time / max(n, 1):.2f} ms per step)",
+        ]
+        return "\n".join(lines)

@@ -1,0 +1,435 @@
+"""Simulation of Filippov systems with FESD (or standard time stepping).
+
+One integration step of length ``t_final / n_steps`` is discretised once as
+an `Mpcc` whose parameters are the step's initial state, its boundary
+multipliers, the control and the model parameters. Every step then:
+
+1. predicts the active set from the end of the previous step and solves the
+   branch system (smooth, square) by Newton's method; if the result is
+   feasible for the MPCC (all multipliers of the right sign), nothing
+   switched inside the step and the step is done without any NLP;
+2. otherwise runs the relaxation homotopy, warm-started from the prediction,
+   and finishes it by a branch solve as soon as the active set is clear.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from fesd.discretization import (
+    BoundaryPoint,
+    DiscretizationOptions,
+    Interval,
+    ProblemBuilder,
+    build_interval,
+)
+from fesd.discretization.options import split_options
+from fesd.model import FilippovModel
+from fesd.mpcc import BranchNewton, HomotopyOptions, HomotopySolver, Mpcc
+from fesd.reformulation import StewartReformulation
+from fesd.results import SimResult, StepStats, active_sets, switch_times_of
+
+__all__ = ["SimulationOptions", "StepProblem", "simulate"]
+
+
+@dataclass(frozen=True)
+class SimulationOptions:
+    """Options of the stepping loop.
+
+    Parameters
+    ----------
+    predict_active_set : bool
+        Try the branch of the previous step first (no NLP when nothing switches).
+    polish : bool
+        Finish homotopies by a branch solve (exact complementarity).
+    polish_below : float
+        Try that branch solve once the complementarity residual is below this.
+    newton_tol : float
+        Residual tolerance of branch solves.
+    newton_max_iter : int
+        Iteration limit of branch solves.
+    time_limit : float
+        Wall-clock limit of the whole simulation, seconds.
+    """
+
+    predict_active_set: bool = True
+    polish: bool = True
+    polish_below: float = 1e-3
+    newton_tol: float = 1e-12
+    newton_max_iter: int = 12
+    time_limit: float = math.inf
+
+    def __post_init__(self) -> None:
+        for name in ("predict_active_set", "polish"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"{name}: expected True or False, got {getattr(self, name)!r}")
+        for name in ("polish_below", "newton_tol", "time_limit"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not v > 0:
+                raise ValueError(f"{name}: expected a number > 0, got {v!r}")
+        n = self.newton_max_iter
+        if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+            raise ValueError(f"newton_max_iter: expected an integer >= 1, got {n!r}")
+
+
+class StepProblem:
+    """The MPCC of one integration step, built once and solved repeatedly."""
+
+    def __init__(
+        self,
+        model: FilippovModel,
+        step_length: float,
+        discretization: DiscretizationOptions,
+        solver: HomotopyOptions,
+        simulation: SimulationOptions,
+    ) -> None:
+        self.model = model
+        self.options = discretization
+        self.simulation = simulation
+        self.step_length = step_length
+        self.reformulation = StewartReformulation(model)
+        b = ProblemBuilder()
+        params = b.parameters
+        self._x0 = params.add("x0", model.n_x)
+        start = BoundaryPoint(
+            alg={
+                s.name: params.add(f"start.{s.name}", s.size)
+                for s in self.reformulation.point_layout()
+            }
+        )
+        self._start = start
+        u = params.add("u", model.n_u)
+        p = params.add("p", model.n_p)
+        self.interval: Interval = build_interval(
+            b,
+            self.reformulation,
+            discretization,
+            x_start=self._x0,
+            u=u,
+            p=p,
+            length=step_length,
+            start=start,
+            label="step",
+        )
+        name = f"{model.name}_step"
+        # The exact FESD problem: branch solves and residuals use it.
+        self.mpcc = Mpcc(**b.mpcc_fields(), name=name)
+        # The homotopy relaxes only the DCS pairs; step equilibration enters
+        # its NLPs as an l1 penalty, because imposing it while the switch is
+        # still smeared pins the grid and makes the relaxed NLPs infeasible.
+        relaxed = Mpcc(
+            **b.mpcc_fields(penalized=("step_equilibration",), weight=discretization.rho_h),
+            name=name,
+        )
+        self.homotopy = HomotopySolver(relaxed, solver)
+        self.newton = BranchNewton(
+            self.mpcc, tol=simulation.newton_tol, max_iter=simulation.newton_max_iter
+        )
+        iv = self.interval
+        self._readout = ca.Function(
+            "readout",
+            [b.variables.w, b.parameters.p],
+            [
+                iv.boundary_states(),
+                iv.step_sizes(),
+                iv.stage_states(),
+                iv.stage_block("theta"),
+                iv.stage_block("lam"),
+                iv.stage_block("mu"),
+            ],
+        )
+        reg = b.variables
+        self._idx_x = np.vstack(
+            [reg.index(iv.stage_states()), reg.index(iv.boundary_states()[1:, :])]
+        )
+        self._idx_alg = {name: reg.index(iv.stage_block(name)) for name in ("theta", "lam", "mu")}
+        end = iv.end
+        self._idx_end = (
+            {k: reg.index(v.T) for k, v in end.alg.items()}
+            if end is not None and end.alg is not iv.elements[-1].stages[-1].alg
+            else {}
+        )
+        self._idx_h = (
+            reg.index(iv.step_sizes()).ravel() if discretization.fesd else np.zeros(0, int)
+        )
+        #: Variables held at their guess in a predicted step (the step sizes
+        #: and their differences: an equidistant grid).
+        self.fixed_when_predicted = np.concatenate([self._idx_h, reg.index(iv.dh_split).ravel()])
+        self._param_slices = {
+            name: params.slice_of(name)
+            for name in ["x0", "u", "p"]
+            + [f"start.{s.name}" for s in self.reformulation.point_layout()]
+        }
+        self._n_p = len(b.parameters.p0)
+
+    def parameters(self, x0: np.ndarray, u: np.ndarray, p: np.ndarray) -> np.ndarray:
+        """Parameter vector of a step starting at ``x0``."""
+        out = np.zeros(self._n_p)
+        out[self._param_slices["x0"]] = x0
+        out[self._param_slices["u"]] = u
+        out[self._param_slices["p"]] = p
+        for name, value in self.reformulation.point_values(x0, p).items():
+            out[self._param_slices[f"start.{name}"]] = value
+        return out
+
+    def guess(self, x: np.ndarray, alg: dict[str, np.ndarray]) -> np.ndarray:
+        """Constant extrapolation of a state and its stage algebraics over the step."""
+        w = self.mpcc.w0.copy()
+        w[self._idx_x] = x
+        for name, idx in self._idx_alg.items():
+            w[idx] = alg[name]
+        for name, idx in self._idx_end.items():
+            w[idx] = alg[name]
+        w[self._idx_h] = self.step_length / self.options.n_elements
+        return w
+
+    def initial_algebraics(self, x0: np.ndarray, p: np.ndarray) -> dict[str, np.ndarray]:
+        """Stage algebraics at ``x0``: multipliers from the state, weight on the argmin."""
+        values = self.reformulation.point_values(x0, p)
+        lam = values["lam"]
+        theta = np.zeros_like(lam)
+        offset = 0
+        for sub in self.model.subsystems:
+            sl = slice(offset, offset + sub.n_f)
+            active = lam[sl] <= 1e-12
+            theta[sl] = active / active.sum()
+            offset += sub.n_f
+        return {"theta": theta, "lam": lam, "mu": values["mu"]}
+
+    def readout(self, w: np.ndarray, pvec: np.ndarray) -> dict[str, np.ndarray]:
+        xb, h, xs, th, lam, mu = (np.asarray(v, dtype=float) for v in self._readout(w, pvec))
+        return {"x": xb, "h": h.ravel(), "x_stages": xs, "theta": th, "lam": lam, "mu": mu}
+
+
+def _as_vector(value, n: int, name: str) -> np.ndarray:
+    arr = np.asarray(value, dtype=float).ravel()
+    if arr.size != n:
+        raise ValueError(f"{name}: expected {n} entries, got {arr.size}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name}: entries must be finite")
+    return arr
+
+
+def simulate(
+    model: FilippovModel,
+    x0,
+    t_final: float,
+    n_steps: int,
+    *,
+    u=None,
+    p=None,
+    discretization: DiscretizationOptions | None = None,
+    solver: HomotopyOptions | None = None,
+    simulation: SimulationOptions | None = None,
+    **options,
+) -> SimResult:
+    """Simulate a Filippov system over ``[0, t_final]`` in ``n_steps`` FESD steps.
+
+    Parameters
+    ----------
+    model : FilippovModel
+    x0 : array_like, shape (n_x,)
+        Initial state.
+    t_final : float
+        End time (> 0), in the model's time unit.
+    n_steps : int
+        Number of integration steps, each with ``n_elements`` finite elements.
+    u : array_like, shape (n_u,) or (n_steps, n_u), optional
+        Piecewise-constant control per step.
+    p : array_like, shape (n_p,), optional
+        Model parameters.
+    discretization, solver, simulation : options objects, optional
+        `DiscretizationOptions`, `HomotopyOptions`, `SimulationOptions`.
+    **options
+        Any field of those three classes by name, e.g. ``scheme="gauss_legendre",
+        n_stages=3, comp_tol=1e-10``. Unknown names raise ``ValueError``.
+
+    Returns
+    -------
+    SimResult
+        ``status`` is ``"failed"`` (with the failing step in ``message``)
+        when a step's MPCC could not be solved; the result then holds the
+        steps done before.
+    """
+    if not isinstance(model, FilippovModel):
+        raise ValueError(f"model: expected a FilippovModel, got {type(model).__name__}")
+    x0 = _as_vector(x0, model.n_x, "x0")
+    if isinstance(t_final, bool) or not isinstance(t_final, (int, float)):
+        raise ValueError(f"t_final: expected a number > 0, got {t_final!r}")
+    if not (math.isfinite(t_final) and t_final > 0):
+        raise ValueError(f"t_final: expected a finite number > 0, got {t_final!r}")
+    if isinstance(n_steps, bool) or not isinstance(n_steps, (int, np.integer)) or n_steps < 1:
+        raise ValueError(f"n_steps: expected an integer >= 1, got {n_steps!r}")
+    n_steps = int(n_steps)
+    u_arr = np.zeros((n_steps, model.n_u)) if u is None else np.asarray(u, dtype=float)
+    if u_arr.ndim <= 1:
+        u_arr = np.tile(_as_vector(u_arr, model.n_u, "u"), (n_steps, 1))
+    if u_arr.shape != (n_steps, model.n_u) or not np.all(np.isfinite(u_arr)):
+        raise ValueError(
+            f"u: expected finite values of shape ({model.n_u},) or ({n_steps}, {model.n_u}), "
+            f"got shape {u_arr.shape}"
+        )
+    p_arr = np.zeros(model.n_p) if p is None else _as_vector(p, model.n_p, "p")
+
+    kw_d, kw_s, kw_m = split_options(
+        options, DiscretizationOptions, HomotopyOptions, SimulationOptions
+    )
+    d_opts = _merge(discretization, DiscretizationOptions, kw_d, "discretization")
+    s_opts = _merge(solver, HomotopyOptions, kw_s, "solver")
+    m_opts = _merge(simulation, SimulationOptions, kw_m, "simulation")
+
+    t_build = time.perf_counter()
+    problem = StepProblem(model, t_final / n_steps, d_opts, s_opts, m_opts)
+    build_time = time.perf_counter() - t_build
+    return _run(problem, x0, u_arr, p_arr, build_time)
+
+
+def _merge(obj, cls, overrides: dict, name: str):
+    if obj is not None and not isinstance(obj, cls):
+        raise ValueError(f"{name}: expected a {cls.__name__}, got {type(obj).__name__}")
+    base = obj if obj is not None else cls()
+    if not overrides:
+        return base
+    from dataclasses import replace
+
+    return replace(base, **overrides)
+
+
+def _run(
+    problem: StepProblem, x0: np.ndarray, u: np.ndarray, p: np.ndarray, build_time: float
+) -> SimResult:
+    opts = problem.simulation
+    n_steps = u.shape[0]
+    t_start = time.perf_counter()
+    x = x0
+    alg = problem.initial_algebraics(x0, p)
+    pieces: list[dict[str, np.ndarray]] = []
+    stats: list[StepStats] = []
+    status, message = "success", f"{n_steps} steps"
+    t_now = 0.0
+    for k in range(n_steps):
+        if time.perf_counter() - t_start > opts.time_limit:
+            status, message = "failed", f"time limit of {opts.time_limit} s reached at step {k}"
+            break
+        step_t0 = time.perf_counter()
+        pvec = problem.parameters(x, u[k], p)
+        w_guess = problem.guess(x, alg)
+        w, step_stat = _solve_step(problem, k, t_now, w_guess, pvec)
+        step_stat = StepStats(**{**step_stat, "cpu_time": time.perf_counter() - step_t0})
+        stats.append(step_stat)
+        if not step_stat.success:
+            status, message = "failed", f"step {k} (t = {t_now:.6g}): {step_stat.message}"
+            break
+        out = problem.readout(w, pvec)
+        pieces.append(out)
+        x = out["x"][-1]
+        # Carry the last weights over; multipliers follow from the state exactly.
+        alg = {"theta": out["theta"][-1], **problem.reformulation.point_values(x, p)}
+        t_now += float(out["h"].sum())
+    return _assemble(problem, x0, pieces, stats, status, message, build_time, t_start)
+
+
+def _solve_step(problem: StepProblem, k: int, t_now: float, w_guess: np.ndarray, pvec):
+    opts = problem.simulation
+    newton = problem.newton
+    newton_iters = 0
+    base = {"step": k, "t_start": t_now, "cpu_time": 0.0}
+    if opts.predict_active_set:
+        # Nothing switches in a predicted step: its grid is equidistant.
+        mask = newton.mask_from(w_guess, pvec)
+        branch = newton.solve(w_guess, pvec, mask, fixed=problem.fixed_when_predicted)
+        newton_iters += branch.iterations
+        if branch.accepted:
+            stat = {
+                **base,
+                "method": "predicted",
+                "polished": False,
+                "nlp_solves": 0,
+                "ipopt_iterations": 0,
+                "newton_iterations": newton_iters,
+                "comp_residual": problem.mpcc.complementarity_residual(branch.w, pvec),
+                "success": True,
+                "message": branch.message,
+            }
+            return branch.w, stat
+
+    polished = False
+
+    def finish(w: np.ndarray, _residual: float) -> np.ndarray | None:
+        nonlocal newton_iters, polished
+        sol = newton.solve(w, pvec, newton.mask_from(w, pvec))
+        newton_iters += sol.iterations
+        if sol.accepted:
+            polished = True
+            return sol.w
+        return None
+
+    result = problem.homotopy.solve(
+        w_guess,
+        pvec,
+        finisher=finish if opts.polish else None,
+        finish_below=opts.polish_below,
+    )
+    w = result.w
+    if result.success and opts.polish and not polished:
+        finished = finish(w, result.comp_residual)
+        if finished is not None:
+            w = finished
+    stat = {
+        **base,
+        "method": "homotopy",
+        "polished": polished,
+        "nlp_solves": result.n_nlp,
+        "ipopt_iterations": result.iterations,
+        "newton_iterations": newton_iters,
+        "comp_residual": problem.mpcc.complementarity_residual(w, pvec),
+        "success": result.success,
+        "message": result.message,
+    }
+    return w, stat
+
+
+def _assemble(problem, x0, pieces, stats, status, message, build_time, t_start) -> SimResult:
+    tab = problem.options.tableau
+    n_x = problem.model.n_x
+    n_s = tab.n_stages
+    n_th = problem.reformulation.n_theta
+    n_sub = len(problem.model.subsystems)
+    if pieces:
+        h = np.concatenate([pc["h"] for pc in pieces])
+        x = np.vstack([x0[None, :]] + [pc["x"][1:] for pc in pieces])
+        xs = np.vstack([pc["x_stages"] for pc in pieces]).reshape(-1, n_s, n_x)
+        theta = np.vstack([pc["theta"] for pc in pieces]).reshape(-1, n_s, n_th)
+        lam = np.vstack([pc["lam"] for pc in pieces]).reshape(-1, n_s, n_th)
+        mu = np.vstack([pc["mu"] for pc in pieces]).reshape(-1, n_s, n_sub)
+    else:
+        h = np.zeros(0)
+        x = x0[None, :]
+        xs = np.zeros((0, n_s, n_x))
+        theta = lam = np.zeros((0, n_s, n_th))
+        mu = np.zeros((0, n_s, n_sub))
+    t = np.concatenate([[0.0], np.cumsum(h)])
+    t_stages = t[:-1, None] + h[:, None] * np.asarray(tab.c)[None, :]
+    sets = active_sets(theta)
+    return SimResult(
+        t=t,
+        x=x,
+        h=h,
+        t_stages=t_stages,
+        x_stages=xs,
+        theta=theta,
+        lam=lam,
+        mu=mu,
+        active=sets,
+        switch_times=switch_times_of(t, sets),
+        status=status,
+        message=message,
+        step_stats=tuple(stats),
+        build_time=build_time,
+        solve_time=time.perf_counter() - t_start,
+    )
