@@ -12,14 +12,18 @@ __all__ = ["SimResult", "StepStats", "active_sets", "switch_times_of"]
 #: complementarity tolerance (1e-9) and far below any genuine weight.
 ACTIVE_THRESHOLD = 1e-6
 
+_METHODS = ("predicted", "predicted_switch", "homotopy")
+
 
 @dataclass(frozen=True)
 class StepStats:
     """Cost and outcome of one simulation step.
 
     ``method`` is ``"predicted"`` (active set carried over, solved by Newton
-    on the branch system, no NLP) or ``"homotopy"`` (relaxation homotopy,
-    possibly finished by a branch solve: ``polished``).
+    on the branch system, no NLP), ``"predicted_switch"`` (a single switch
+    located by a branch solve with free step sizes, no NLP) or
+    ``"homotopy"`` (relaxation homotopy, possibly finished by a branch
+    solve: ``polished``).
     """
 
     step: int
@@ -110,10 +114,11 @@ class SimResult:
     def summary(self) -> str:
         """A short human-readable table of the run."""
         n = len(self.step_stats)
-        predicted = sum(s.method == "predicted" for s in self.step_stats)
+        counts = {m: sum(s.method == m for s in self.step_stats) for m in _METHODS}
         lines = [
             f"status          {self.status}: {self.message}",
-            f"steps           {n} ({predicted} predicted, {n - predicted} homotopy)",
+            f"steps           {n} ({counts['predicted']} predicted, "
+            f"{counts['predicted_switch']} switch predicted, {counts['homotopy']} homotopy)",
             f"elements        {len(self.h)}",
             f"t_final         {self.t[-1]:.12g}",
             "x_final         " + np.array2string(self.x[-1], precision=12, separator=", "),

@@ -28,11 +28,13 @@ from fesd.discretization import (
     ProblemBuilder,
     build_interval,
 )
+from fesd.discretization.builder import EXACT, MAIN, SURROGATE
 from fesd.discretization.options import split_options
 from fesd.model import FilippovModel
 from fesd.mpcc import BranchNewton, HomotopyOptions, HomotopySolver, Mpcc
+from fesd.numeric import NumericFunction
 from fesd.reformulation import StewartReformulation
-from fesd.results import SimResult, StepStats, active_sets, switch_times_of
+from fesd.results import ACTIVE_THRESHOLD, SimResult, StepStats, active_sets, switch_times_of
 
 __all__ = ["SimulationOptions", "StepProblem", "simulate"]
 
@@ -59,7 +61,7 @@ class SimulationOptions:
 
     predict_active_set: bool = True
     polish: bool = True
-    polish_below: float = 1e-3
+    polish_below: float = math.inf
     newton_tol: float = 1e-12
     newton_max_iter: int = 12
     time_limit: float = math.inf
@@ -118,48 +120,53 @@ class StepProblem:
         )
         name = f"{model.name}_step"
         # The exact FESD problem: branch solves and residuals use it.
-        self.mpcc = Mpcc(**b.mpcc_fields(), name=name)
-        # The homotopy relaxes only the DCS pairs; step equilibration enters
-        # its NLPs as an l1 penalty, because imposing it while the switch is
-        # still smeared pins the grid and makes the relaxed NLPs infeasible.
-        relaxed = Mpcc(
-            **b.mpcc_fields(penalized=("step_equilibration",), weight=discretization.rho_h),
-            name=name,
-        )
+        self.mpcc = Mpcc(**b.mpcc_fields((MAIN, EXACT)), name=name)
+        # The homotopy's NLPs see smooth surrogates of exact step equilibration
+        # (see fesd.discretization.interval); branch solves restore it exactly.
+        relaxed = Mpcc(**b.mpcc_fields((MAIN, SURROGATE)), name=name)
         self.homotopy = HomotopySolver(relaxed, solver)
         self.newton = BranchNewton(
             self.mpcc, tol=simulation.newton_tol, max_iter=simulation.newton_max_iter
         )
         iv = self.interval
-        self._readout = ca.Function(
-            "readout",
-            [b.variables.w, b.parameters.p],
-            [
-                iv.boundary_states(),
-                iv.step_sizes(),
-                iv.stage_states(),
-                iv.stage_block("theta"),
-                iv.stage_block("lam"),
-                iv.stage_block("mu"),
-            ],
+        self._readout = NumericFunction(
+            ca.Function(
+                "readout",
+                [b.variables.w, b.parameters.p],
+                [
+                    iv.boundary_states(),
+                    iv.step_sizes(),
+                    iv.stage_states(),
+                    iv.stage_block("theta"),
+                    iv.stage_block("lam"),
+                    iv.stage_block("mu"),
+                ],
+            ),
+            keep_shape=True,
         )
         reg = b.variables
         self._idx_x = np.vstack(
             [reg.index(iv.stage_states()), reg.index(iv.boundary_states()[1:, :])]
         )
-        self._idx_alg = {name: reg.index(iv.stage_block(name)) for name in ("theta", "lam", "mu")}
-        end = iv.end
-        self._idx_end = (
-            {k: reg.index(v.T) for k, v in end.alg.items()}
-            if end is not None and end.alg is not iv.elements[-1].stages[-1].alg
+        # Per element: positions of every algebraic block at its stages and,
+        # where the tableau needs one, at its own right boundary point.
+        self._idx_stage_alg = [
+            {name: reg.index(ca.horzcat(*[st.alg[name] for st in e.stages]).T) for name in names}
+            for e in iv.elements
+            for names in [tuple(e.stages[0].alg)]
+        ]
+        self._idx_end_alg = [
+            {name: reg.index(v.T) for name, v in e.end.alg.items()}
+            if e.end is not None and e.end.alg is not e.stages[-1].alg
             else {}
-        )
+            for e in iv.elements
+        ]
         self._idx_h = (
             reg.index(iv.step_sizes()).ravel() if discretization.fesd else np.zeros(0, int)
         )
-        #: Variables held at their guess in a predicted step (the step sizes
-        #: and their differences: an equidistant grid).
-        self.fixed_when_predicted = np.concatenate([self._idx_h, reg.index(iv.dh_split).ravel()])
+        #: Variables held at their guess in a predicted step: the step sizes
+        #: (nothing switches, so the grid is equidistant).
+        self.fixed_when_predicted = self._idx_h
         self._param_slices = {
             name: params.slice_of(name)
             for name in ["x0", "u", "p"]
@@ -177,32 +184,154 @@ class StepProblem:
             out[self._param_slices[f"start.{name}"]] = value
         return out
 
-    def guess(self, x: np.ndarray, alg: dict[str, np.ndarray]) -> np.ndarray:
-        """Constant extrapolation of a state and its stage algebraics over the step."""
+    def guess(
+        self,
+        x: np.ndarray,
+        alg: dict[str, np.ndarray] | list[dict[str, np.ndarray]],
+        h: np.ndarray | None = None,
+    ) -> np.ndarray:
+        """Constant extrapolation of a state over the step.
+
+        ``alg`` gives the stage algebraics for all elements, or one dict per
+        element; ``h`` the element lengths (default: equidistant).
+        """
+        per_element = alg if isinstance(alg, list) else [alg] * self.options.n_elements
         w = self.mpcc.w0.copy()
         w[self._idx_x] = x
-        for name, idx in self._idx_alg.items():
-            w[idx] = alg[name]
-        for name, idx in self._idx_end.items():
-            w[idx] = alg[name]
-        w[self._idx_h] = self.step_length / self.options.n_elements
+        for values, stage_idx, end_idx in zip(
+            per_element, self._idx_stage_alg, self._idx_end_alg, strict=True
+        ):
+            for name, idx in stage_idx.items():
+                w[idx] = values[name]
+            for name, idx in end_idx.items():
+                w[idx] = values[name]
+        w[self._idx_h] = self.step_length / self.options.n_elements if h is None else h
         return w
 
-    def initial_algebraics(self, x0: np.ndarray, p: np.ndarray) -> dict[str, np.ndarray]:
-        """Stage algebraics at ``x0``: multipliers from the state, weight on the argmin."""
-        values = self.reformulation.point_values(x0, p)
-        lam = values["lam"]
+    def algebraics_for(
+        self, x: np.ndarray, p: np.ndarray, active: list[frozenset[int]]
+    ) -> dict[str, np.ndarray]:
+        """Stage algebraics at ``x`` for given active regions (one set per subsystem).
+
+        Weights are spread evenly over each active set; multipliers of
+        active regions are zero, the others follow from the state.
+        """
+        values = self.reformulation.point_values(x, p)
+        lam = values["lam"].copy()
         theta = np.zeros_like(lam)
+        mu = values["mu"].copy()
+        g = lam + np.repeat(mu, [s.n_f for s in self.model.subsystems])
         offset = 0
-        for sub in self.model.subsystems:
+        for k, (sub, regions) in enumerate(zip(self.model.subsystems, active, strict=True)):
+            idx = offset + np.array(sorted(regions), dtype=int)
             sl = slice(offset, offset + sub.n_f)
-            active = lam[sl] <= 1e-12
-            theta[sl] = active / active.sum()
+            theta[idx] = 1.0 / len(idx)
+            mu[k] = g[idx].min()
+            lam[sl] = np.maximum(g[sl] - mu[k], 0.0)
+            lam[idx] = 0.0
             offset += sub.n_f
-        return {"theta": theta, "lam": lam, "mu": values["mu"]}
+        return {"theta": theta, "lam": lam, "mu": mu}
+
+    def active_regions(self, theta: np.ndarray) -> list[frozenset[int]]:
+        """Active regions per subsystem from one stage's weights."""
+        out, offset = [], 0
+        for sub in self.model.subsystems:
+            local = theta[offset : offset + sub.n_f]
+            out.append(frozenset(np.flatnonzero(local > ACTIVE_THRESHOLD).tolist()))
+            offset += sub.n_f
+        return out
+
+    def switch_candidates(
+        self,
+        x: np.ndarray,
+        p: np.ndarray,
+        active: list[frozenset[int]],
+        failed_w: np.ndarray,
+        pvec: np.ndarray,
+    ) -> list[tuple[list[dict[str, np.ndarray]], np.ndarray]]:
+        """Guesses of per-element algebraics for a single switch inside the step.
+
+        From a failed prediction (the old active set continued over the
+        step): regions whose multiplier went negative want to enter, regions
+        whose weight went negative want to leave. Each resulting set is tried
+        with the switch at every element boundary of the step.
+        """
+        out = self.readout(failed_w, pvec)
+        tol = self.simulation.newton_tol
+        lam_min, theta_min = out["lam"].min(axis=0), out["theta"].min(axis=0)
+        changed, new_sets = [], []
+        offset = 0
+        for k, (sub, regions) in enumerate(zip(self.model.subsystems, active, strict=True)):
+            sl = slice(offset, offset + sub.n_f)
+            entering = frozenset(np.flatnonzero(lam_min[sl] < -tol).tolist()) - regions
+            leaving = frozenset(np.flatnonzero(theta_min[sl] < -tol).tolist()) & regions
+            options = []
+            if entering:
+                options += [entering, regions | entering]
+            if leaving and regions - leaving:
+                options.append(regions - leaving)
+            if options:
+                changed.append(k)
+                new_sets.append(options)
+            offset += sub.n_f
+        if len(changed) != 1:
+            return []  # no clear single switch: leave it to the homotopy
+        k = changed[0]
+        t_switch = self._switch_time_estimate(out, lam_min < -tol, theta_min < -tol)
+        before = self.algebraics_for(x, p, active)
+        n_fe, hbar = self.options.n_elements, self.step_length / self.options.n_elements
+        lo, hi = (1 - self.options.gamma_h) * hbar, (1 + self.options.gamma_h) * hbar
+        candidates = []
+        for new in new_sets[0]:
+            sets = list(active)
+            sets[k] = new
+            after = self.algebraics_for(x, p, sets)
+            for boundary in range(n_fe):
+                # Elements before the switch share t_switch, those after the rest.
+                t_s = t_switch if boundary > 0 else 0.0
+                h = np.empty(n_fe)
+                h[:boundary] = t_s / max(boundary, 1)
+                h[boundary:] = (self.step_length - t_s) / (n_fe - boundary)
+                if np.all((h >= lo) & (h <= hi)):
+                    candidates.append(([before] * boundary + [after] * (n_fe - boundary), h))
+        return candidates
+
+    def _switch_time_estimate(
+        self, out: dict[str, np.ndarray], entering: np.ndarray, leaving: np.ndarray
+    ) -> float:
+        """First time (from stage values, linear interpolation) a sign goes wrong."""
+        c = np.asarray(self.options.tableau.c)
+        t = (
+            np.arange(self.options.n_elements)[:, None] * self.step_length / self.options.n_elements
+            + c[None, :] * self.step_length / self.options.n_elements
+        ).ravel()
+        signal = np.minimum(
+            np.where(entering, out["lam"], np.inf).min(axis=1),
+            np.where(leaving, out["theta"], np.inf).min(axis=1),
+        )
+        bad = np.flatnonzero(signal < 0)
+        if bad.size == 0:
+            return 0.5 * self.step_length
+        i = int(bad[0])
+        if i == 0:
+            return float(t[0])
+        t0, t1, s0, s1 = t[i - 1], t[i], signal[i - 1], signal[i]
+        return float(t0 + (t1 - t0) * s0 / (s0 - s1)) if s0 > s1 else float(t1)
+
+    def initial_algebraics(self, x0: np.ndarray, p: np.ndarray) -> dict[str, np.ndarray]:
+        """Stage algebraics at ``x0`` with the regions of smallest indicator active."""
+        lam = self.reformulation.point_values(x0, p)["lam"]
+        return self.algebraics_for(x0, p, self.active_regions(np.where(lam <= 1e-12, 1.0, 0.0)))
+
+    def param_slice(self, name: str) -> slice:
+        return self._param_slices[name]
+
+    def stage_weights_of(self, w: np.ndarray) -> np.ndarray:
+        """Weights of the last stage of the step in a guess or solution ``w``."""
+        return w[self._idx_stage_alg[-1]["theta"][-1]]
 
     def readout(self, w: np.ndarray, pvec: np.ndarray) -> dict[str, np.ndarray]:
-        xb, h, xs, th, lam, mu = (np.asarray(v, dtype=float) for v in self._readout(w, pvec))
+        xb, h, xs, th, lam, mu = self._readout(w, pvec)
         return {"x": xb, "h": h.ravel(), "x_stages": xs, "theta": th, "lam": lam, "mu": mu}
 
 
@@ -357,6 +486,28 @@ def _solve_step(problem: StepProblem, k: int, t_now: float, w_guess: np.ndarray,
                 "message": branch.message,
             }
             return branch.w, stat
+
+        if problem.options.fesd and not branch.accepted:
+            x = pvec[problem.param_slice("x0")]
+            p = pvec[problem.param_slice("p")]
+            active = problem.active_regions(problem.stage_weights_of(w_guess))
+            for algs, h in problem.switch_candidates(x, p, active, branch.w, pvec):
+                w_try = problem.guess(x, algs, h)
+                sol = newton.solve(w_try, pvec, newton.mask_from(w_try, pvec))
+                newton_iters += sol.iterations
+                if sol.accepted:
+                    stat = {
+                        **base,
+                        "method": "predicted_switch",
+                        "polished": False,
+                        "nlp_solves": 0,
+                        "ipopt_iterations": 0,
+                        "newton_iterations": newton_iters,
+                        "comp_residual": problem.mpcc.complementarity_residual(sol.w, pvec),
+                        "success": True,
+                        "message": "switch located by a branch solve",
+                    }
+                    return sol.w, stat
 
     polished = False
 

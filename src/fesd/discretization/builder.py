@@ -2,12 +2,21 @@
 
 from __future__ import annotations
 
+from collections.abc import Collection
+
 import casadi as ca
 import numpy as np
 
 from fesd.discretization.variables import ParameterRegistry, VariableRegistry, stack
 
-__all__ = ["ProblemBuilder"]
+__all__ = ["EXACT", "MAIN", "SURROGATE", "ProblemBuilder"]
+
+#: Group of everything that belongs to the problem in every use.
+MAIN = "main"
+#: Conditions of the exact method that a homotopy replaces by a surrogate.
+EXACT = "exact"
+#: Smooth surrogates of the `EXACT` conditions, for the homotopy's NLPs.
+SURROGATE = "surrogate"
 
 
 class ProblemBuilder:
@@ -15,99 +24,68 @@ class ProblemBuilder:
 
     ``min f(w, p)  s.t.  lbw <= w <= ubw,  lbg <= g(w, p) <= ubg,
     0 <= G(w, p) ⟂ H(w, p) >= 0``.
+
+    Every constraint, pair and cost term carries a group label, so that one
+    discretisation yields both the exact problem (``MAIN`` + ``EXACT``) and
+    the problem a homotopy solves (``MAIN`` + ``SURROGATE``) over the same
+    variables.
     """
 
     def __init__(self) -> None:
         self.variables = VariableRegistry()
         self.parameters = ParameterRegistry()
-        self._g: list[ca.SX] = []
-        self._lbg: list[np.ndarray] = []
-        self._ubg: list[np.ndarray] = []
-        self._pairs: dict[str, tuple[list[ca.SX], list[ca.SX]]] = {}
-        self.objective: ca.SX = ca.SX(0)
+        self._rows: list[tuple[ca.SX, np.ndarray, np.ndarray, str]] = []
+        self._pairs: list[tuple[ca.SX, ca.SX, str]] = []
+        self._costs: list[tuple[ca.SX, str]] = []
 
-    def equal(self, expr: ca.SX, rhs: float | np.ndarray = 0.0) -> None:
+    def equal(self, expr: ca.SX, rhs: float | np.ndarray = 0.0, group: str = MAIN) -> None:
         """Add ``expr == rhs``."""
-        n = int(expr.numel())
-        val = np.broadcast_to(np.asarray(rhs, dtype=float), (n,))
-        self._g.append(ca.vec(expr))
-        self._lbg.append(val.copy())
-        self._ubg.append(val.copy())
+        self.bound(expr, rhs, rhs, group)
 
-    def bound(self, expr: ca.SX, lb: float | np.ndarray, ub: float | np.ndarray) -> None:
+    def bound(
+        self,
+        expr: ca.SX,
+        lb: float | np.ndarray,
+        ub: float | np.ndarray,
+        group: str = MAIN,
+    ) -> None:
         """Add ``lb <= expr <= ub``."""
         n = int(expr.numel())
-        self._g.append(ca.vec(expr))
-        self._lbg.append(np.broadcast_to(np.asarray(lb, dtype=float), (n,)).copy())
-        self._ubg.append(np.broadcast_to(np.asarray(ub, dtype=float), (n,)).copy())
+        lb_arr = np.broadcast_to(np.asarray(lb, dtype=float), (n,)).copy()
+        ub_arr = np.broadcast_to(np.asarray(ub, dtype=float), (n,)).copy()
+        self._rows.append((ca.vec(expr), lb_arr, ub_arr, group))
 
-    def complementarity(self, G: ca.SX, H: ca.SX, group: str = "dcs") -> None:
-        """Add ``0 <= G ⟂ H >= 0`` elementwise.
-
-        ``group`` lets a solver treat kinds of pairs differently (e.g. the
-        ``"step_equilibration"`` pairs of exact FESD).
-        """
+    def complementarity(self, G: ca.SX, H: ca.SX, group: str = MAIN) -> None:
+        """Add ``0 <= G ⟂ H >= 0`` elementwise."""
         if G.numel() != H.numel():
             raise ValueError("complementarity: G and H must have the same size")
-        Gs, Hs = self._pairs.setdefault(group, ([], []))
-        Gs.append(ca.vec(G))
-        Hs.append(ca.vec(H))
+        self._pairs.append((ca.vec(G), ca.vec(H), group))
 
-    @property
-    def groups(self) -> tuple[str, ...]:
-        return tuple(self._pairs)
+    def add_cost(self, term: ca.SX, group: str = MAIN) -> None:
+        self._costs.append((term, group))
 
-    def pairs(self, *groups: str) -> tuple[ca.SX, ca.SX]:
-        """Stacked ``(G, H)`` of the given groups (all groups if none are named)."""
-        names = groups or tuple(self._pairs)
-        Gs = [g for n in names for g in self._pairs.get(n, ([], []))[0]]
-        Hs = [h for n in names for h in self._pairs.get(n, ([], []))[1]]
-        return stack(Gs), stack(Hs)
+    def g(self, groups: Collection[str] = (MAIN, EXACT)) -> ca.SX:
+        return stack([r[0] for r in self._rows if r[3] in groups])
 
-    def add_cost(self, term: ca.SX) -> None:
-        self.objective = self.objective + term
+    def pairs(self, groups: Collection[str] = (MAIN, EXACT)) -> tuple[ca.SX, ca.SX]:
+        """Stacked ``(G, H)`` of the given groups."""
+        chosen = [p for p in self._pairs if p[2] in groups]
+        return stack([p[0] for p in chosen]), stack([p[1] for p in chosen])
 
-    @property
-    def g(self) -> ca.SX:
-        return stack(self._g)
+    def cost(self, groups: Collection[str] = (MAIN, EXACT)) -> ca.SX:
+        return sum((c[0] for c in self._costs if c[1] in groups), ca.SX(0))
 
-    @property
-    def lbg(self) -> np.ndarray:
-        return np.concatenate(self._lbg) if self._lbg else np.zeros(0)
-
-    @property
-    def ubg(self) -> np.ndarray:
-        return np.concatenate(self._ubg) if self._ubg else np.zeros(0)
-
-    @property
-    def G(self) -> ca.SX:
-        return self.pairs()[0]
-
-    @property
-    def H(self) -> ca.SX:
-        return self.pairs()[1]
-
-    def mpcc_fields(self, *, penalized: tuple[str, ...] = (), weight: float = 1.0) -> dict:
-        """Keyword arguments for `fesd.mpcc.Mpcc` of the collected problem.
-
-        Pairs of the ``penalized`` groups are moved into the cost as
-        ``weight * G^T H`` (an exact l1 penalty of their complementarity for
-        a large enough weight) instead of being kept as pairs.
-        """
-        kept = tuple(g for g in self.groups if g not in penalized)
-        G, H = self.pairs(*kept) if kept else (ca.SX(0, 1), ca.SX(0, 1))
-        f = self.objective
-        present = tuple(g for g in penalized if g in self.groups)
-        if present:
-            Gp, Hp = self.pairs(*present)
-            f = f + weight * ca.dot(Gp, Hp)
+    def mpcc_fields(self, groups: Collection[str] = (MAIN, EXACT)) -> dict:
+        """Keyword arguments for `fesd.mpcc.Mpcc` made of the given groups."""
+        rows = [r for r in self._rows if r[3] in groups]
+        G, H = self.pairs(groups)
         return {
             "w": self.variables.w,
             "p": self.parameters.p,
-            "f": f,
-            "g": self.g,
-            "lbg": self.lbg,
-            "ubg": self.ubg,
+            "f": self.cost(groups),
+            "g": stack([r[0] for r in rows]),
+            "lbg": np.concatenate([r[1] for r in rows]) if rows else np.zeros(0),
+            "ubg": np.concatenate([r[2] for r in rows]) if rows else np.zeros(0),
             "G": G,
             "H": H,
             "lbw": self.variables.lbw,

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import casadi as ca
 
-from fesd.discretization.builder import ProblemBuilder
+from fesd.discretization.builder import EXACT, SURROGATE, ProblemBuilder
 from fesd.discretization.element import build_element
 from fesd.discretization.options import DiscretizationOptions
 from fesd.discretization.variables import BoundaryPoint, Element, Interval
@@ -72,15 +72,14 @@ def build_interval(
         builder.equal(sum(e.h for e in elements) - length)
         for element in elements:
             _cross_complementarity(builder, reformulation, options.cross_comp, element)
-        dh_split = _step_equilibration(builder, reformulation, options, elements, hbar, label)
+        _step_equilibration(builder, reformulation, options, elements, hbar)
     else:
-        dh_split = ca.SX(0, 1)
         for element in elements:
             for stage in element.stages:
                 builder.complementarity(
                     reformulation.stage_side(stage.alg), reformulation.point_side(stage.alg)
                 )
-    return Interval(elements=tuple(elements), u=u, length=length, dh_split=dh_split)
+    return Interval(elements=tuple(elements), u=u, length=length)
 
 
 def _step_size(
@@ -129,18 +128,15 @@ def _step_equilibration(
     options: DiscretizationOptions,
     elements: list[Element],
     hbar: ca.SX | float,
-    label: str,
-) -> ca.SX:
-    """Add step equilibration; return the split ``(dh+, dh-)`` variables of ``"exact"``."""
+) -> None:
     mode = options.step_equilibration
     rho = options.rho_h
-    split: list[ca.SX] = []
     if mode == "none":
-        return ca.SX(0, 1)
+        return
     if mode == "heuristic_mean":
         # Normalised by hbar so that rho_h means the same for every step size.
         builder.add_cost(rho * sum(((e.h - hbar) / hbar) ** 2 for e in elements))
-        return ca.SX(0, 1)
+        return
     sums = [_element_sums(reformulation, e) for e in elements]
     for n in range(1, len(elements)):
         dh = (elements[n].h - elements[n - 1].h) / hbar
@@ -151,21 +147,15 @@ def _step_equilibration(
         upsilon = reformulation.switch_indicator(back_stage, back_point, fwd_stage, fwd_point)
         eta = _product(upsilon)
         if mode == "exact":
-            # eta * dh = 0 written as complementarity (dh = dh+ - dh-,
-            # 0 <= eta ⟂ dh+- >= 0): a hard equality would make the relaxed
-            # NLPs of the homotopy infeasible, where eta > 0 is only approximate.
-            dh_pos = builder.variables.add(f"{label}.dh_pos{n}", 1, 0.0, float("inf"), 0.0)
-            dh_neg = builder.variables.add(f"{label}.dh_neg{n}", 1, 0.0, float("inf"), 0.0)
-            builder.equal(dh - dh_pos + dh_neg)
-            builder.complementarity(
-                ca.vertcat(eta, eta), ca.vertcat(dh_pos, dh_neg), group="step_equilibration"
-            )
-            split.extend([dh_pos, dh_neg])
+            # The exact condition of [FESD (31)]. Imposed while a homotopy still
+            # smears the switch it would pin the grid and make the relaxed NLPs
+            # infeasible, so those see the "l2_relaxed" surrogate instead.
+            builder.equal(eta * dh, group=EXACT)
+            builder.add_cost(rho * eta * dh**2, group=SURROGATE)
         elif mode == "l2_relaxed":
             builder.add_cost(rho * eta * dh**2)
         else:  # "l2_relaxed_scaled"
             builder.add_cost(rho * ca.tanh(eta / _ETA_SCALE) * dh**2)
-    return ca.vertcat(*split) if split else ca.SX(0, 1)
 
 
 def _product(v: ca.SX) -> ca.SX:

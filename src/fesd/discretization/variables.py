@@ -181,16 +181,11 @@ class Element:
 
 @dataclass(frozen=True)
 class Interval:
-    """``N_FE`` consecutive finite elements covering one integration interval.
-
-    ``dh_split`` stacks the ``(dh+, dh-)`` variables of exact step
-    equilibration (empty otherwise).
-    """
+    """``N_FE`` consecutive finite elements covering one integration interval."""
 
     elements: tuple[Element, ...]
     u: ca.SX
     length: ca.SX | float
-    dh_split: ca.SX
 
     @property
     def x_start(self) -> ca.SX:

@@ -18,6 +18,7 @@ import casadi as ca
 import numpy as np
 
 from fesd.mpcc.problem import Mpcc
+from fesd.numeric import NumericFunction
 
 __all__ = ["BranchNewton", "BranchSolution"]
 
@@ -63,49 +64,73 @@ class BranchNewton:
         self._ineq = ineq
         mask = ca.SX.sym("mask", mpcc.n_comp)
         g_eq = mpcc.g[eq.tolist()] if eq.size else ca.SX(0, 1)
-        r = ca.vertcat(g_eq, self._zero_rows(mpcc.G, mask), self._zero_rows(mpcc.H, 1 - mask))
+        r = ca.vertcat(g_eq, self._zero_rows(mask))
         J = ca.jacobian(r, mpcc.w)
-        self._residual = ca.Function("branch_r", [mpcc.w, mpcc.p, mask], [r, J])
         g_ineq = mpcc.g[ineq.tolist()] if ineq.size else ca.SX(0, 1)
-        self._check = ca.Function("branch_check", [mpcc.w, mpcc.p], [g_ineq, mpcc.G, mpcc.H])
+        # One evaluation gives the Newton system and everything acceptance checks.
+        self._evaluate = NumericFunction(
+            ca.Function("branch", [mpcc.w, mpcc.p, mask], [r, J, g_ineq, mpcc.G, mpcc.H])
+        )
+        self._pairs = NumericFunction(ca.Function("pairs", [mpcc.w, mpcc.p], [mpcc.G, mpcc.H]))
         self._free_default = mpcc.lbw < mpcc.ubw
         self._rhs = np.concatenate([self._eq_rhs, np.zeros(int(r.numel()) - eq.size)])
 
-    def _zero_rows(self, side: ca.SX, weight: ca.SX) -> ca.SX:
-        """Rows that make ``side`` zero where ``weight`` is 1.
+    def _zero_rows(self, mask: ca.SX) -> ca.SX:
+        """Rows that make the zero side of every pair vanish.
 
         A side that is a nonnegative combination of nonnegative variables
         (plus data), such as a sum of multipliers, is zero only if each of
-        those variables is: one row per variable keeps the system well posed.
+        those variables is: it contributes one row per variable. A variable
+        forced to zero by several pairs gets a single row (weighted by the
+        largest of their 0/1 masks), which keeps branch systems square.
+        Other sides contribute themselves.
         """
         mpcc = self.mpcc
-        if side.numel() == 0:
-            return ca.SX(0, 1)
+        per_variable: dict[int, list[ca.SX]] = {}
+        rows: list[ca.SX] = []
+        for side, weight in ((mpcc.G, mask), (mpcc.H, 1 - mask)):
+            for i, support in enumerate(self._separable_support(side)):
+                if support is None:
+                    rows.append(weight[i] * side[i])
+                else:
+                    for j in support:
+                        per_variable.setdefault(j, []).append(weight[i])
+        for j, weights in per_variable.items():
+            combined = weights[0]
+            for wt in weights[1:]:
+                combined = ca.fmax(combined, wt)
+            rows.append(combined * mpcc.w[j])
+        return ca.vertcat(*rows) if rows else ca.SX(0, 1)
+
+    def _separable_support(self, side: ca.SX) -> list[list[int] | None]:
+        """Per entry: its variables if it is a positive combination of nonnegative ones."""
+        mpcc = self.mpcc
+        n = int(side.numel())
+        if n == 0:
+            return []
         # Jointly in (w, p), so that coefficients depending on p also count as nonlinear.
         nonlinear = ca.which_depends(side, ca.vertcat(mpcc.w, mpcc.p), 2, True)
         jac = ca.jacobian(side, mpcc.w)
         J_csc = ca.DM(ca.Function("J", [mpcc.w, mpcc.p], [jac])(mpcc.w0, mpcc.p0))
-        rows = []
         colidx, rowidx = J_csc.sparsity().get_ccs()
-        support: list[list[tuple[int, float]]] = [[] for _ in range(int(side.numel()))]
         nz = np.asarray(J_csc.nonzeros(), dtype=float)
+        support: list[list[tuple[int, float]]] = [[] for _ in range(n)]
         for col in range(J_csc.size2()):
             for k in range(colidx[col], colidx[col + 1]):
                 support[rowidx[k]].append((col, nz[k]))
-        for i in range(int(side.numel())):
-            vars_i = support[i]
-            separable = (
-                not nonlinear[i] and vars_i and all(c > 0 and mpcc.lbw[j] >= 0 for j, c in vars_i)
+        out: list[list[int] | None] = []
+        for i in range(n):
+            ok = (
+                not nonlinear[i]
+                and bool(support[i])
+                and all(c > 0 and mpcc.lbw[j] >= 0 for j, c in support[i])
             )
-            if separable:
-                rows.extend(weight[i] * mpcc.w[j] for j, _ in vars_i)
-            else:
-                rows.append(weight[i] * side[i])
-        return ca.vertcat(*rows)
+            out.append([j for j, _ in support[i]] if ok else None)
+        return out
 
     def mask_from(self, w: np.ndarray, p: np.ndarray) -> np.ndarray:
         """The branch a point suggests: in each pair the smaller side is the zero side."""
-        G, H = self.mpcc.complementarity_values(w, p)
+        G, H = self._pairs(w, p)
         return (G <= H).astype(float)
 
     def solve(
@@ -123,42 +148,40 @@ class BranchNewton:
             free_mask[fixed] = False
         free = np.flatnonzero(free_mask)
         res_norm = np.inf
-        it = 0
-        for it in range(1, self.max_iter + 1):
-            r, J = self._residual(w, p, mask)
-            r = np.asarray(r, dtype=float).ravel() - self._rhs
+        iterations = 0
+        while True:
+            r, J, g_ineq, G, H = self._evaluate(w, p, mask)
+            r -= self._rhs
             res_norm = float(np.max(np.abs(r), initial=0.0))
-            if res_norm <= self.tol:
-                it -= 1
+            if res_norm <= self.tol or iterations == self.max_iter:
                 break
-            J = np.asarray(ca.DM(J).full())[:, free]
-            step, *_ = np.linalg.lstsq(J, -r, rcond=None)
-            if not np.all(np.isfinite(step)):
+            step = _newton_step(J[:, free], r)
+            if step is None:
                 break
             w[free] += step
-        else:
-            r, _ = self._residual(w, p, mask)
-            res_norm = float(np.max(np.abs(np.asarray(r).ravel() - self._rhs), initial=0.0))
-        violation = max(self._sign_violation(w, p), self.mpcc.complementarity_residual(w, p))
+            iterations += 1
+        violation = self._sign_violation(w, g_ineq, G, H)
         accepted = res_norm <= self.tol and violation <= self.sign_tol
         if accepted:
             msg = "branch solution accepted"
         elif res_norm > self.tol:
             msg = f"Newton did not converge (residual {res_norm:.1e})"
         else:
-            msg = f"branch infeasible (sign violation {violation:.1e})"
+            msg = f"branch infeasible (sign or complementarity violation {violation:.1e})"
         return BranchSolution(
             w=w,
             accepted=accepted,
-            iterations=it,
+            iterations=iterations,
             residual=res_norm,
             sign_violation=violation,
             message=msg,
         )
 
-    def _sign_violation(self, w: np.ndarray, p: np.ndarray) -> float:
+    def _sign_violation(
+        self, w: np.ndarray, g_ineq: np.ndarray, G: np.ndarray, H: np.ndarray
+    ) -> float:
+        """Largest violation of bounds, inequalities, ``G, H >= 0`` and ``min(G, H) = 0``."""
         mpcc = self.mpcc
-        g_ineq, G, H = (np.asarray(v, dtype=float).ravel() for v in self._check(w, p))
         lb, ub = mpcc.lbg[self._ineq], mpcc.ubg[self._ineq]
         parts = [
             np.maximum(mpcc.lbw - w, 0.0),
@@ -167,5 +190,21 @@ class BranchNewton:
             np.maximum(g_ineq - ub, 0.0),
             np.maximum(-G, 0.0),
             np.maximum(-H, 0.0),
+            np.minimum(np.abs(G), np.abs(H)),
         ]
         return float(max((np.max(v, initial=0.0) for v in parts), default=0.0))
+
+
+def _newton_step(J: np.ndarray, r: np.ndarray) -> np.ndarray | None:
+    """Solve ``J d = -r`` (least squares if not square); ``None`` if it breaks down."""
+    # Rows of the inactive side of each pair are identically zero: drop them.
+    rows = np.flatnonzero(np.any(J != 0.0, axis=1) | (r != 0.0))
+    J, r = J[rows], r[rows]
+    if J.shape[0] == J.shape[1]:
+        try:
+            step = np.linalg.solve(J, -r)
+        except np.linalg.LinAlgError:
+            step, *_ = np.linalg.lstsq(J, -r, rcond=None)
+    else:
+        step, *_ = np.linalg.lstsq(J, -r, rcond=None)
+    return step if np.all(np.isfinite(step)) else None

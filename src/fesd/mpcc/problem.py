@@ -14,6 +14,8 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
+from fesd.numeric import NumericFunction
+
 __all__ = ["Mpcc", "load_nosbench"]
 
 
@@ -86,16 +88,16 @@ class Mpcc:
     def n_comp(self) -> int:
         return int(self.G.numel())
 
-    def _function(self, key: str, outputs: list[ca.SX]) -> ca.Function:
+    def _function(self, key: str, outputs: list[ca.SX]) -> NumericFunction:
+        # Built on first use and cached: evaluation helpers are called every step.
         if key not in self._functions:
-            self._functions[key] = ca.Function(key, [self.w, self.p], outputs)
+            self._functions[key] = NumericFunction(ca.Function(key, [self.w, self.p], outputs))
         return self._functions[key]
 
     def complementarity_values(self, w: np.ndarray, p: np.ndarray | None = None):
         """``(G(w, p), H(w, p))`` as arrays."""
-        fn = self._function("GH", [self.G, self.H])
-        G, H = fn(w, self.p0 if p is None else p)
-        return np.asarray(G, dtype=float).ravel(), np.asarray(H, dtype=float).ravel()
+        G, H = self._function("GH", [self.G, self.H])(w, self.p0 if p is None else p)
+        return G, H
 
     def complementarity_residual(self, w: np.ndarray, p: np.ndarray | None = None) -> float:
         """``max_i min(|G_i|, |H_i|)`` (0 for an MPCC without pairs)."""
@@ -109,7 +111,7 @@ class Mpcc:
         w = np.asarray(w, dtype=float).ravel()
         viol = [np.max(np.maximum(self.lbw - w, 0.0), initial=0.0)]
         viol.append(np.max(np.maximum(w - self.ubw, 0.0), initial=0.0))
-        g = np.asarray(self._function("g", [self.g])(w, self.p0 if p is None else p)).ravel()
+        (g,) = self._function("g", [self.g])(w, self.p0 if p is None else p)
         viol.append(np.max(np.maximum(self.lbg - g, 0.0), initial=0.0))
         viol.append(np.max(np.maximum(g - self.ubg, 0.0), initial=0.0))
         G, H = self.complementarity_values(w, p)
@@ -118,7 +120,7 @@ class Mpcc:
         return float(max(viol))
 
     def objective_value(self, w: np.ndarray, p: np.ndarray | None = None) -> float:
-        return float(self._function("f", [self.f])(w, self.p0 if p is None else p))
+        return float(self._function("f", [self.f])(w, self.p0 if p is None else p)[0][0])
 
 
 def load_nosbench(path: str | Path) -> Mpcc:

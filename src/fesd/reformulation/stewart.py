@@ -17,6 +17,7 @@ import casadi as ca
 import numpy as np
 
 from fesd.model import FilippovModel
+from fesd.numeric import NumericFunction
 from fesd.reformulation.base import (
     PointAlgebraics,
     Reformulation,
@@ -52,6 +53,7 @@ class StewartReformulation(Reformulation):
             for k, s in enumerate(model.subsystems)
         ]
         self._f0 = ca.Function("f0", [model.x, model.u, model.p], [model.f0])
+        self._g_numeric = NumericFunction(self._g)
 
     @property
     def n_theta(self) -> int:
@@ -110,7 +112,7 @@ class StewartReformulation(Reformulation):
         return alg["theta"]
 
     def point_values(self, x: np.ndarray, p: np.ndarray) -> dict[str, np.ndarray]:
-        g = np.asarray(self._g(x, p), dtype=float).ravel()
+        (g,) = self._g_numeric(x, p)
         lam = np.empty_like(g)
         mu = np.empty(self._n_sub)
         for k in range(self._n_sub):

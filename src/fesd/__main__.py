@@ -1,0 +1,3 @@
+from fesd.cli import main
+
+raise SystemExit(main())

@@ -1,0 +1,115 @@
+"""Built-in benchmark systems with exact reference solutions (fesd-method.md §8).
+
+Each factory returns a `Benchmark`: the model, its initial state, horizon,
+and the exact switching times and final state for tests and benchmarks.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from fesd.model import FilippovModel
+
+__all__ = ["SYSTEMS", "Benchmark", "crossing", "sliding", "spiral", "system"]
+
+
+@dataclass(frozen=True)
+class Benchmark:
+    """A model with an exactly known solution on ``[0, t_final]``."""
+
+    name: str
+    description: str
+    model: FilippovModel
+    x0: np.ndarray
+    t_final: float
+    switch_times: np.ndarray
+    exact: Callable[[float], np.ndarray]
+
+    @property
+    def x_final(self) -> np.ndarray:
+        return self.exact(self.t_final)
+
+
+def crossing(t_final: float = 1.0) -> Benchmark:
+    """``xdot = 3`` for ``x < 0``, ``1`` for ``x > 0``, ``x0 = -1``: crosses at ``t = 1/3``."""
+    x = ca.SX.sym("x")
+    model = FilippovModel(x, c=x, fields=[1.0, 3.0], name="crossing")
+
+    def exact(t: float) -> np.ndarray:
+        return np.array([3.0 * t - 1.0 if t <= 1 / 3 else t - 1 / 3])
+
+    return Benchmark(
+        "crossing",
+        crossing.__doc__ or "",
+        model,
+        np.array([-1.0]),
+        t_final,
+        np.array([1 / 3]),
+        exact,
+    )
+
+
+def sliding(t_final: float = 1.0) -> Benchmark:
+    """``xdot = 3`` for ``x < 0``, ``-1`` for ``x > 0``, ``x0 = -1``: slides on 0 after 1/3."""
+    x = ca.SX.sym("x")
+    model = FilippovModel(x, c=x, fields=[-1.0, 3.0], name="sliding")
+
+    def exact(t: float) -> np.ndarray:
+        return np.array([min(3.0 * t - 1.0, 0.0)])
+
+    return Benchmark(
+        "sliding",
+        sliding.__doc__ or "",
+        model,
+        np.array([-1.0]),
+        t_final,
+        np.array([1 / 3]),
+        exact,
+    )
+
+
+def spiral(t_final: float = math.pi / 2) -> Benchmark:
+    """[FESD (47)]: ``A1 x`` inside the unit circle, ``A2 x`` outside; switch at ``t = 1``."""
+    x = ca.SX.sym("x", 2)
+    two_pi = 2 * math.pi
+    A1 = ca.DM([[1, two_pi], [-two_pi, 1]])
+    A2 = ca.DM([[1, -two_pi], [two_pi, 1]])
+    c = x[0] ** 2 + x[1] ** 2 - 1
+    model = FilippovModel(x, c=c, fields=[A2 @ x, A1 @ x], name="spiral")
+
+    def exact(t: float) -> np.ndarray:
+        # Radius e^(t-1); clockwise rotation at 2 pi inside, counter-clockwise outside.
+        if t <= 1.0:
+            r, phi = math.exp(t - 1.0), -two_pi * t
+        else:
+            r, phi = math.exp(t - 1.0), -two_pi + two_pi * (t - 1.0)
+        return np.array([r * math.cos(phi), r * math.sin(phi)])
+
+    return Benchmark(
+        "spiral",
+        spiral.__doc__ or "",
+        model,
+        np.array([math.exp(-1.0), 0.0]),
+        t_final,
+        np.array([1.0]),
+        exact,
+    )
+
+
+SYSTEMS: dict[str, Callable[[], Benchmark]] = {
+    "crossing": crossing,
+    "sliding": sliding,
+    "spiral": spiral,
+}
+
+
+def system(name: str) -> Benchmark:
+    """Look up a built-in system by name."""
+    if name not in SYSTEMS:
+        raise ValueError(f"name: unknown system {name!r}; expected one of {sorted(SYSTEMS)}")
+    return SYSTEMS[name]()

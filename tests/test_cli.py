@@ -1,0 +1,173 @@
+"""Tests for :mod:`fesd.cli` (``fesd simulate``).
+
+Each simulation here takes well under a second; the printed numbers are
+checked only to the digits the table shows.
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+import fesd
+from fesd import cli
+from fesd.cli import SUBCOMMANDS, build_parser, main
+from fesd.simulate import SimulationOptions
+
+PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+
+
+def test_simulate_crossing_prints_switch_time(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["simulate", "crossing"]) == 0
+    out = capsys.readouterr().out
+    assert "0.333333333333" in out
+    for block in ("settings", "result", "accuracy"):
+        assert block in out
+    assert "radau_iia, 2 stages" in out
+    assert "|x(T) - x*(T)|" in out
+
+
+def test_simulate_plot_writes_png(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    path = tmp_path / "crossing.png"
+    assert main(["simulate", "crossing", "--plot", str(path)]) == 0
+    data = path.read_bytes()
+    assert len(data) > 1000
+    assert data.startswith(PNG_MAGIC)
+    assert str(path) in capsys.readouterr().out
+
+
+def test_unknown_system_is_usage_error(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["simulate", "no_such_system"]) == 2
+    assert "invalid choice" in capsys.readouterr().err
+
+
+def test_invalid_option_value_returns_2(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["simulate", "crossing", "--n-stages", "0"]) == 2
+    captured = capsys.readouterr()
+    assert captured.err.startswith("error: ")
+    assert "n_stages" in captured.err
+
+
+@pytest.mark.parametrize(
+    ("args", "name"),
+    [
+        (["--scheme", "nope"], "scheme"),
+        (["--cross-comp", "nope"], "cross_comp"),
+        (["--step-equilibration", "nope"], "step_equilibration"),
+        (["--comp-tol", "-1"], "comp_tol"),
+        (["--n-steps", "0"], "n_steps"),
+        (["--t-final", "0"], "t_final"),
+        (["--plot", "out.pdf"], "--plot"),
+    ],
+)
+def test_invalid_values_name_the_option(
+    args: list[str], name: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    assert main(["simulate", "crossing", *args]) == 2
+    assert name in capsys.readouterr().err
+
+
+def test_unparsable_number_is_usage_error(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["simulate", "crossing", "--n-steps", "many"]) == 2
+    assert "--n-steps" in capsys.readouterr().err
+
+
+def test_standard_time_stepping(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["simulate", "crossing", "--standard", "--n-steps", "10"]) == 0
+    out = capsys.readouterr().out
+    assert "standard time stepping" in out
+    # Fixed grid h = 1/20: the switch is found only up to the grid.
+    assert "switch t*" in out
+
+
+def test_options_are_passed_through(capsys: pytest.CaptureFixture[str]) -> None:
+    argv = [
+        "simulate",
+        "sliding",
+        "--scheme",
+        "gauss_legendre",
+        "--n-stages",
+        "1",
+        "--n-elements",
+        "3",
+        "--n-steps",
+        "5",
+        "--t-final",
+        "0.5",
+        "--comp-tol",
+        "1e-8",
+        "--cross-comp",
+        "fe_fe",
+        "--step-equilibration",
+        "heuristic_mean",
+    ]
+    assert main(argv) == 0
+    out = capsys.readouterr().out
+    for text in ("gauss_legendre, 1 stages", "3 per step", "fe_fe", "heuristic_mean", "1e-08"):
+        assert text in out
+    assert "elements        15" in out
+    assert "t_final         0.5" in out
+
+
+def test_spiral_defaults(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["simulate", "spiral"]) == 0
+    out = capsys.readouterr().out
+    assert "radau_iia, 3 stages" in out
+    assert "n_steps         30" in out
+
+
+def test_switch_after_horizon_is_not_compared(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["simulate", "crossing", "--t-final", "0.2", "--n-steps", "4"]) == 0
+    assert "switch t*" not in capsys.readouterr().out
+
+
+def test_failed_simulation_returns_1(
+    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    def failing(*args, **kwargs):
+        return fesd.simulate(*args, simulation=SimulationOptions(time_limit=1e-12), **kwargs)
+
+    monkeypatch.setattr(cli, "simulate", failing)
+    assert main(["simulate", "crossing"]) == 1
+    captured = capsys.readouterr()
+    assert "failed" in captured.out
+    assert "time limit" in captured.err
+
+
+def test_version(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["--version"]) == 0
+    assert fesd.__version__ in capsys.readouterr().out
+
+
+def test_no_command_is_usage_error(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main([]) == 2
+    assert "COMMAND" in capsys.readouterr().err
+
+
+def test_help_lists_subcommands(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["--help"]) == 0
+    out = capsys.readouterr().out
+    for name in SUBCOMMANDS:
+        assert name in out
+
+
+def test_parser_has_one_subparser_per_registry_entry() -> None:
+    parser = build_parser()
+    args = parser.parse_args(["simulate", "crossing"])
+    assert args.command == "simulate"
+    assert args._run is SUBCOMMANDS["simulate"].run
+
+
+def test_python_dash_m() -> None:
+    proc = subprocess.run(
+        [sys.executable, "-m", "fesd", "--version"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=False,
+    )
+    assert proc.returncode == 0
+    assert fesd.__version__ in proc.stdout
