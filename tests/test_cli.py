@@ -128,7 +128,7 @@ def test_failed_simulation_returns_1(
     monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
 ) -> None:
     def failing(*args, **kwargs):
-        return fesd.simulate(*args, simulation=SimulationOptions(time_limit=1e-12), **kwargs)
+        return fesd.simulate(*args, simulation=SimulationOptions(total_time_limit=1e-12), **kwargs)
 
     monkeypatch.setattr(cli, "simulate", failing)
     assert main(["simulate", "crossing"]) == 1

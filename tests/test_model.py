@@ -269,23 +269,23 @@ class TestSymbolErrors:
         with pytest.raises(ValueError, match=r"^p: expected a CasADi SX symbol vector, got MX"):
             FilippovModel(x, c=x, fields=[1.0, 3.0], p=ca.MX.sym("p"))
 
-    @pytest.mark.parametrize(
-        "kwargs",
-        [
-            lambda: {"u": ca.SX.sym("x")},
-            lambda: {"p": ca.SX.sym("x")},
-            lambda: {"u": ca.SX.sym("w"), "p": ca.SX.sym("w")},
-        ],
-        ids=["x-u", "x-p", "u-p"],
-    )
-    def test_duplicate_names(self, x: ca.SX, kwargs) -> None:
-        with pytest.raises(ValueError, match=r"^x, u, p: symbol names must be distinct"):
-            FilippovModel(x, c=x, fields=[1.0, 3.0], **kwargs())
+    @pytest.mark.parametrize("role", ["u-x", "p-x", "u-p"])
+    def test_symbol_reused(self, x: ca.SX, role: str) -> None:
+        w = ca.SX.sym("w")
+        kwargs = {"u-x": {"u": x}, "p-x": {"p": x}, "u-p": {"u": w, "p": w}}[role]
+        with pytest.raises(ValueError, match=r"^x, u, p: a symbol occurs twice"):
+            FilippovModel(x, c=x, fields=[1.0, 3.0], **kwargs)
 
-    def test_duplicate_names_within_x(self) -> None:
-        x = ca.vertcat(ca.SX.sym("a"), ca.SX.sym("a"))
-        with pytest.raises(ValueError, match=r"^x, u, p: symbol names must be distinct"):
-            FilippovModel(x, c=x[0], fields=[[1, 0], [3, 0]])
+    def test_symbol_repeated_within_x(self) -> None:
+        a = ca.SX.sym("a")
+        with pytest.raises(ValueError, match=r"^x, u, p: a symbol occurs twice"):
+            FilippovModel(ca.vertcat(a, a), c=a, fields=[[1, 1], [3, 3]])
+
+    def test_equal_names_of_distinct_symbols_allowed(self, x: ca.SX) -> None:
+        # Identity, not the name, makes a symbol: CasADi allows equal names.
+        u = ca.SX.sym("x")
+        model = FilippovModel(x, c=x, fields=[1.0, 3.0], u=u)
+        assert model.n_u == 1
 
 
 class TestArgumentCombinationErrors:
@@ -331,24 +331,6 @@ class TestArgumentCombinationErrors:
             FilippovModel(x, subsystems=[(x, [1.0, 3.0]), spec(x)])
 
 
-# Known gaps (see report): identity is not checked, only names. Strict xfail so
-# that fixing the bug in src makes these tests fail and the marker gets removed.
-
-
-@pytest.mark.xfail(strict=True, reason="same SX symbol reused as state and control is accepted")
-def test_same_symbol_as_state_and_control_rejected(x: ca.SX) -> None:
-    with pytest.raises(ValueError, match=r"x, u, p"):
-        FilippovModel(x, c=x, fields=[1.0, 3.0], u=x)
-
-
-@pytest.mark.xfail(strict=True, reason="state vector with a repeated symbol is accepted")
-def test_repeated_symbol_in_x_rejected() -> None:
-    a = ca.SX.sym("a")
-    with pytest.raises(ValueError, match=r"x"):
-        FilippovModel(ca.vertcat(a, a), c=a, fields=[[1, 1], [3, 3]])
-
-
-@pytest.mark.xfail(strict=True, reason="dependency check compares names, not symbols")
 def test_foreign_symbol_with_state_name_rejected(x: ca.SX) -> None:
     impostor = ca.SX.sym("x")  # a different symbol that happens to be called "x"
     with pytest.raises(ValueError, match=r"^c: depends on"):

@@ -73,7 +73,7 @@ def test_failed_empty_result(tmp_path: Path) -> None:
         bench.x0,
         bench.t_final,
         5,
-        simulation=SimulationOptions(time_limit=1e-12),
+        simulation=SimulationOptions(total_time_limit=1e-12),
     )
     assert res.status == "failed" and res.h.size == 0
     fig = plot_simulation(res, exact=bench.exact, path=tmp_path / "empty.png")

@@ -139,7 +139,7 @@ def test_layouts(name: str) -> None:
     assert (lam.lb, lam.ub) == (0.0, np.inf)
     assert (mu.lb, mu.ub) == (-np.inf, np.inf)
     for v in stage:
-        assert v.lb <= v.init <= v.ub
+        assert np.all((v.lb <= np.asarray(v.init)) & (np.asarray(v.init) <= v.ub))
 
     point = ref.point_layout()
     assert [v.name for v in point] == ["lam", "mu"]

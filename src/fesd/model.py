@@ -56,8 +56,9 @@ def _check_finite_constants(expr: ca.SX, name: str) -> None:
             raise ValueError(f"{name}: entry {k} is not finite ({float(ca.DM(e))})")
 
 
-def _symbols(expr: ca.SX) -> set[str]:
-    return {str(s) for s in ca.symvar(expr)}
+def _symbols(expr: ca.SX) -> dict[int, str]:
+    """Symbols an expression depends on, by identity (two symbols may share a name)."""
+    return {s.element_hash(): str(s) for s in ca.symvar(expr)}
 
 
 @dataclass(frozen=True)
@@ -151,10 +152,11 @@ class FilippovModel:
         self.x = _symbolic_vector(x, "x")
         self.u = _symbolic_vector(u, "u") if u is not None else ca.SX(0, 1)
         self.p = _symbolic_vector(p, "p") if p is not None else ca.SX(0, 1)
-        names = [str(s) for s in ca.symvar(ca.vertcat(self.x, self.u, self.p))]
-        if len(set(names)) != len(names):
-            raise ValueError("x, u, p: symbol names must be distinct across states/controls/params")
-        self._allowed = set(names)
+        inputs = ca.vertcat(self.x, self.u, self.p)
+        ids = [inputs[i].element_hash() for i in range(inputs.numel())]
+        if len(set(ids)) != len(ids):
+            raise ValueError("x, u, p: a symbol occurs twice among states, controls and parameters")
+        self._allowed = set(ids)
 
         if subsystems is not None and (c is not None or fields is not None or S is not None):
             raise ValueError("subsystems: give either c/fields/S or subsystems, not both")
@@ -214,10 +216,10 @@ class FilippovModel:
         return col
 
     def _check_dependencies(self, expr: ca.SX, name: str) -> None:
-        foreign = _symbols(expr) - self._allowed
+        foreign = sorted(n for h, n in _symbols(expr).items() if h not in self._allowed)
         if foreign:
             raise ValueError(
-                f"{name}: depends on {sorted(foreign)}, which are not states, controls or "
+                f"{name}: depends on {foreign}, which are not states, controls or "
                 "parameters of the model"
             )
 

@@ -55,7 +55,7 @@ class SimulationOptions:
         Residual tolerance of branch solves.
     newton_max_iter : int
         Iteration limit of branch solves.
-    time_limit : float
+    total_time_limit : float
         Wall-clock limit of the whole simulation, seconds.
     """
 
@@ -64,13 +64,13 @@ class SimulationOptions:
     polish_below: float = math.inf
     newton_tol: float = 1e-12
     newton_max_iter: int = 12
-    time_limit: float = math.inf
+    total_time_limit: float = math.inf
 
     def __post_init__(self) -> None:
         for name in ("predict_active_set", "polish"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"{name}: expected True or False, got {getattr(self, name)!r}")
-        for name in ("polish_below", "newton_tol", "time_limit"):
+        for name in ("polish_below", "newton_tol", "total_time_limit"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not v > 0:
                 raise ValueError(f"{name}: expected a number > 0, got {v!r}")
@@ -442,8 +442,9 @@ def _run(
     status, message = "success", f"{n_steps} steps"
     t_now = 0.0
     for k in range(n_steps):
-        if time.perf_counter() - t_start > opts.time_limit:
-            status, message = "failed", f"time limit of {opts.time_limit} s reached at step {k}"
+        if time.perf_counter() - t_start > opts.total_time_limit:
+            limit = opts.total_time_limit
+            status, message = "failed", f"time limit of {limit} s reached at step {k}"
             break
         step_t0 = time.perf_counter()
         pvec = problem.parameters(x, u[k], p)

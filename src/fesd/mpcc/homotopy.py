@@ -51,6 +51,9 @@ class HomotopyOptions:
         Stop as soon as ``max_i min(|G_i|, |H_i|) <= comp_tol``.
     max_homotopy_iter : int
         At most this many NLPs per homotopy.
+    max_retries : int
+        After a failed NLP, go back to the last solved one and continue with
+        ``kappa <- sqrt(kappa)``, at most this many times.
     nlp_tol : float
         IPOPT's ``tol`` for every NLP.
     max_iter : int
@@ -73,6 +76,7 @@ class HomotopyOptions:
     kappa: float = 0.1
     comp_tol: float = 1e-9
     max_homotopy_iter: int = 20
+    max_retries: int = 3
     nlp_tol: float = 1e-10
     max_iter: int = 1000
     max_cpu_time: float = 60.0
@@ -92,6 +96,12 @@ class HomotopyOptions:
             raise ValueError(f"kappa: expected a value in (0, 1), got {self.kappa!r}")
         _positive("comp_tol", self.comp_tol)
         _positive("max_homotopy_iter", self.max_homotopy_iter, integer=True)
+        if (
+            isinstance(self.max_retries, bool)
+            or not isinstance(self.max_retries, int)
+            or (self.max_retries < 0)
+        ):
+            raise ValueError(f"max_retries: expected an integer >= 0, got {self.max_retries!r}")
         _positive("nlp_tol", self.nlp_tol)
         _positive("max_iter", self.max_iter, integer=True)
         _positive("max_cpu_time", self.max_cpu_time, allow_inf=True)
@@ -224,6 +234,7 @@ class HomotopySolver:
         stats: list[NlpSolveStats] = []
         status, message, f_val = "not_converged", "", math.nan
         residual = math.inf
+        kappa, retries, last_ok_sigma = opts.kappa, 0, None
         for _ in range(opts.max_homotopy_iter):
             remaining = opts.time_limit - (time.perf_counter() - t_start)
             if remaining <= 0:
@@ -258,10 +269,19 @@ class HomotopySolver:
             if not ok:
                 status = "time_limit" if "CpuTime" in ipopt_status else "failed"
                 message = f"IPOPT returned {ipopt_status} at sigma = {sigma:.3g}"
-                if res_new < residual:
+                if status == "failed" and last_ok_sigma is not None and retries < opts.max_retries:
+                    # Too long a step in sigma: go back and take a shorter one,
+                    # from the last solution but with fresh multipliers.
+                    retries += 1
+                    kappa = math.sqrt(kappa)
+                    sigma = last_ok_sigma * kappa
+                    lam_x, lam_g, warm = np.zeros_like(lam_x), np.zeros_like(lam_g), False
+                    continue
+                if last_ok_sigma is None:
                     w, residual = w_new, res_new
                 break
             w, residual = w_new, res_new
+            last_ok_sigma = sigma
             f_val = float(sol["f"])
             if opts.warm_start_duals:
                 lam_x = np.asarray(sol["lam_x"], dtype=float).ravel()
@@ -279,7 +299,7 @@ class HomotopySolver:
                     f_val = mpcc.objective_value(w, p_val)
                     status, message = "solved", "finished by a branch solve"
                     break
-            sigma *= opts.kappa
+            sigma *= kappa
         else:
             message = (
                 f"{opts.max_homotopy_iter} NLPs solved, complementarity residual "

@@ -32,7 +32,7 @@ class VarSpec:
     size: int
     lb: float
     ub: float
-    init: float
+    init: float | np.ndarray
 
 
 #: Values of a point's algebraic variables by block name (SX or numbers).

@@ -69,8 +69,10 @@ class StewartReformulation(Reformulation):
 
     def stage_layout(self) -> tuple[VarSpec, ...]:
         n, k = self._n_theta, self._n_sub
+        # Initial weights on each subsystem's simplex.
+        theta0 = np.concatenate([np.full(s.n_f, 1.0 / s.n_f) for s in self.model.subsystems])
         return (
-            VarSpec("theta", n, 0.0, _INF, 1.0 / max(n, 1)),
+            VarSpec("theta", n, 0.0, _INF, theta0),
             VarSpec("lam", n, 0.0, _INF, 1.0),
             VarSpec("mu", k, -_INF, _INF, 0.0),
         )
