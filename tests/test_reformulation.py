@@ -161,7 +161,8 @@ def test_sides_and_multipliers_select_blocks() -> None:
     theta, lam, mu = ca.SX.sym("theta", 2), ca.SX.sym("lam", 2), ca.SX.sym("mu")
     alg = {"theta": theta, "lam": lam, "mu": mu}
     assert ca.is_equal(ref.stage_side(alg), theta)
-    assert ca.is_equal(ref.filippov_multipliers(alg), theta)
+    x = ca.SX.sym("x")
+    assert ca.is_equal(ref.filippov_multipliers(x, ca.SX(0, 1), alg), theta)
     assert ca.is_equal(ref.point_side(alg), lam)
     assert ca.is_equal(ref.point_side({"lam": lam, "mu": mu}), lam)
 

@@ -72,14 +72,15 @@ def build_interval(
         builder.equal(sum(e.h for e in elements) - length)
         for element in elements:
             _cross_complementarity(builder, reformulation, options.cross_comp, element)
-        _step_equilibration(builder, reformulation, options, elements, hbar)
+        equilibration = _step_equilibration(builder, reformulation, options, elements, hbar)
     else:
+        equilibration = ()
         for element in elements:
             for stage in element.stages:
                 builder.complementarity(
                     reformulation.stage_side(stage.alg), reformulation.point_side(stage.alg)
                 )
-    return Interval(elements=tuple(elements), u=u, length=length)
+    return Interval(elements=tuple(elements), u=u, length=length, step_equilibration=equilibration)
 
 
 def _step_size(
@@ -128,15 +129,17 @@ def _step_equilibration(
     options: DiscretizationOptions,
     elements: list[Element],
     hbar: ca.SX | float,
-) -> None:
+) -> tuple[tuple[ca.SX, ca.SX], ...]:
+    """Add step equilibration; return ``(eta_n, dh_n)`` of every interior boundary (exact mode)."""
     mode = options.step_equilibration
     rho = options.rho_h
+    exact: list[tuple[ca.SX, ca.SX]] = []
     if mode == "none":
-        return
+        return ()
     if mode == "heuristic_mean":
         # Normalised by hbar so that rho_h means the same for every step size.
         builder.add_cost(rho * sum(((e.h - hbar) / hbar) ** 2 for e in elements))
-        return
+        return ()
     sums = [_element_sums(reformulation, e) for e in elements]
     for n in range(1, len(elements)):
         dh = (elements[n].h - elements[n - 1].h) / hbar
@@ -152,10 +155,12 @@ def _step_equilibration(
             # infeasible, so those see the "l2_relaxed" surrogate instead.
             builder.equal(eta * dh, group=EXACT)
             builder.add_cost(rho * eta * dh**2, group=SURROGATE)
+            exact.append((eta, dh))
         elif mode == "l2_relaxed":
             builder.add_cost(rho * eta * dh**2)
         else:  # "l2_relaxed_scaled"
             builder.add_cost(rho * ca.tanh(eta / _ETA_SCALE) * dh**2)
+    return tuple(exact)
 
 
 def _product(v: ca.SX) -> ca.SX:

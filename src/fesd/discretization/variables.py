@@ -181,11 +181,17 @@ class Element:
 
 @dataclass(frozen=True)
 class Interval:
-    """``N_FE`` consecutive finite elements covering one integration interval."""
+    """``N_FE`` consecutive finite elements covering one integration interval.
+
+    ``step_equilibration`` holds ``(eta_n, dh_n)`` for every interior element
+    boundary under exact step equilibration (empty otherwise): the switch
+    indicator and the normalised step-size difference of [FESD (31)].
+    """
 
     elements: tuple[Element, ...]
     u: ca.SX
     length: ca.SX | float
+    step_equilibration: tuple[tuple[ca.SX, ca.SX], ...] = ()
 
     @property
     def x_start(self) -> ca.SX:
@@ -213,6 +219,15 @@ class Interval:
 
     def step_sizes(self) -> ca.SX:
         return ca.vertcat(*[e.h for e in self.elements])
+
+    def quadrature(self, integrand, weights) -> ca.SX:
+        """``sum_n h_n sum_i b_i L(x_{n,i}, u)`` for ``integrand(x, u)``, RK weights ``b``."""
+        total = ca.SX(0)
+        for e in self.elements:
+            total = total + e.h * sum(
+                float(b) * integrand(s.x, self.u) for b, s in zip(weights, e.stages, strict=True)
+            )
+        return total
 
 
 def stack(blocks: Sequence[ca.SX]) -> ca.SX:

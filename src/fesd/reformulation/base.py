@@ -92,5 +92,5 @@ class Reformulation(ABC):
         """
 
     @abstractmethod
-    def filippov_multipliers(self, alg: StageAlgebraics) -> ca.SX:
+    def filippov_multipliers(self, x: ca.SX, p: ca.SX, alg: StageAlgebraics) -> ca.SX:
         """Convex-combination weights ``theta`` of all regions, concatenated."""

@@ -110,7 +110,7 @@ class StewartReformulation(Reformulation):
     def point_side(self, alg: StageAlgebraics | PointAlgebraics) -> ca.SX:
         return alg["lam"]
 
-    def filippov_multipliers(self, alg: StageAlgebraics) -> ca.SX:
+    def filippov_multipliers(self, x: ca.SX, p: ca.SX, alg: StageAlgebraics) -> ca.SX:
         return alg["theta"]
 
     def point_values(self, x: np.ndarray, p: np.ndarray) -> dict[str, np.ndarray]:
