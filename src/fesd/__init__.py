@@ -7,7 +7,8 @@ Simulation and optimal control of Filippov systems with the FESD method
 from fesd.discretization import DiscretizationOptions
 from fesd.model import FilippovModel, FilippovSubsystem
 from fesd.mpcc import HomotopyOptions, HomotopySolver, Mpcc, MpccResult, load_nosbench
-from fesd.results import SimResult, StepStats
+from fesd.ocp import Constraint, Cost, FreeTime, Ocp, OcpOptions
+from fesd.results import OcpResult, SimResult, StepStats
 from fesd.rk import ButcherTableau, tableau
 from fesd.simulate import SimulationOptions, simulate
 
@@ -15,6 +16,9 @@ __version__ = "0.1.0"
 
 __all__ = [
     "ButcherTableau",
+    "Constraint",
+    "Cost",
+    "FreeTime",
     "DiscretizationOptions",
     "FilippovModel",
     "FilippovSubsystem",
@@ -22,6 +26,9 @@ __all__ = [
     "HomotopySolver",
     "Mpcc",
     "MpccResult",
+    "Ocp",
+    "OcpOptions",
+    "OcpResult",
     "SimResult",
     "SimulationOptions",
     "StepStats",

@@ -130,3 +130,91 @@ class SimResult:
             f"({1e3 * self.solve_time / max(n, 1):.2f} ms per step)",
         ]
         return "\n".join(lines)
+
+
+@dataclass(frozen=True)
+class OcpResult:
+    """Result of `fesd.Ocp.solve`.
+
+    Attributes
+    ----------
+    t, x, h : element boundary times (n_el + 1,), states (n_el + 1, n_x), lengths (n_el,)
+    t_stages, x_stages : stage times (n_el, n_s) and states (n_el, n_s, n_x)
+    theta : ndarray, shape (n_el, n_s, n_theta)
+        Filippov weights at the stage points.
+    u : ndarray, shape (N, n_u)
+        Optimal control of each control interval.
+    t_controls : ndarray, shape (N + 1,)
+        Control interval boundaries.
+    t_final : float
+    cost : float
+        The objective as written (without step-equilibration penalties).
+    comp_residual, constraint_violation : float
+        Of the exact discretised problem at the returned point.
+    switch_times : ndarray
+        Element boundaries where the active set changes.
+    status : str
+        ``"success"`` or ``"failed"``; ``message`` says more.
+    nlp_stats : tuple of NlpSolveStats
+        Every NLP of the homotopy.
+    polished : bool
+        Whether the branch NLP (exact complementarity) gave the final point.
+    build_time, solve_time : float
+        Seconds.
+    w : ndarray
+        The full primal solution.
+    """
+
+    t: np.ndarray
+    x: np.ndarray
+    h: np.ndarray
+    t_stages: np.ndarray
+    x_stages: np.ndarray
+    theta: np.ndarray
+    u: np.ndarray
+    t_controls: np.ndarray
+    t_final: float
+    cost: float
+    comp_residual: float
+    constraint_violation: float
+    switch_times: np.ndarray
+    status: str
+    message: str
+    nlp_stats: tuple
+    polished: bool
+    build_time: float
+    solve_time: float
+    w: np.ndarray
+
+    @property
+    def success(self) -> bool:
+        return self.status == "success"
+
+    @property
+    def x0(self) -> np.ndarray:
+        return self.x[0]
+
+    @property
+    def x_final(self) -> np.ndarray:
+        return self.x[-1]
+
+    @property
+    def nlp_solves(self) -> int:
+        return len(self.nlp_stats)
+
+    def summary(self) -> str:
+        lines = [
+            f"status          {self.status}: {self.message}",
+            f"cost            {self.cost:.12g}",
+            f"t_final         {self.t_final:.12g}",
+            "x(0)            " + np.array2string(self.x[0], precision=10, separator=", "),
+            "x(T)            " + np.array2string(self.x[-1], precision=10, separator=", "),
+            f"complementarity {self.comp_residual:.2e}",
+            f"violation       {self.constraint_violation:.2e}",
+            "switch times    " + np.array2string(self.switch_times, precision=8, separator=", "),
+            f"NLP solves      {self.nlp_solves} (+ branch NLP)"
+            if self.polished
+            else f"NLP solves      {self.nlp_solves}",
+            f"build / solve   {1e3 * self.build_time:.1f} ms / {1e3 * self.solve_time:.1f} ms",
+        ]
+        return "\n".join(lines)

@@ -28,7 +28,7 @@ from fesd.discretization import (
     ProblemBuilder,
     build_interval,
 )
-from fesd.discretization.builder import EXACT, MAIN, SURROGATE
+from fesd.discretization.builder import EXACT, MAIN
 from fesd.discretization.options import split_options
 from fesd.model import FilippovModel
 from fesd.mpcc import BranchNewton, HomotopyOptions, HomotopySolver, Mpcc
@@ -121,9 +121,9 @@ class StepProblem:
         name = f"{model.name}_step"
         # The exact FESD problem: branch solves and residuals use it.
         self.mpcc = Mpcc(**b.mpcc_fields((MAIN, EXACT)), name=name)
-        # The homotopy's NLPs see smooth surrogates of exact step equilibration
-        # (see fesd.discretization.interval); branch solves restore it exactly.
-        relaxed = Mpcc(**b.mpcc_fields((MAIN, SURROGATE)), name=name)
+        # The homotopy's NLPs leave exact step equilibration out (see
+        # fesd.discretization.interval); branch solves impose it.
+        relaxed = Mpcc(**b.mpcc_fields((MAIN,)), name=name)
         self.homotopy = HomotopySolver(relaxed, solver)
         self.newton = BranchNewton(
             self.mpcc, tol=simulation.newton_tol, max_iter=simulation.newton_max_iter

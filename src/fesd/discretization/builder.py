@@ -9,14 +9,13 @@ import numpy as np
 
 from fesd.discretization.variables import ParameterRegistry, VariableRegistry, stack
 
-__all__ = ["EXACT", "MAIN", "SURROGATE", "ProblemBuilder"]
+__all__ = ["EXACT", "MAIN", "ProblemBuilder"]
 
 #: Group of everything that belongs to the problem in every use.
 MAIN = "main"
-#: Conditions of the exact method that a homotopy replaces by a surrogate.
+#: Conditions of the exact method that a homotopy leaves out and branch
+#: solves impose (exact step equilibration).
 EXACT = "exact"
-#: Smooth surrogates of the `EXACT` conditions, for the homotopy's NLPs.
-SURROGATE = "surrogate"
 
 
 class ProblemBuilder:
@@ -27,8 +26,7 @@ class ProblemBuilder:
 
     Every constraint, pair and cost term carries a group label, so that one
     discretisation yields both the exact problem (``MAIN`` + ``EXACT``) and
-    the problem a homotopy solves (``MAIN`` + ``SURROGATE``) over the same
-    variables.
+    the problem a homotopy solves (``MAIN``) over the same variables.
     """
 
     def __init__(self) -> None:

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import casadi as ca
 
-from fesd.discretization.builder import EXACT, SURROGATE, ProblemBuilder
+from fesd.discretization.builder import EXACT, ProblemBuilder
 from fesd.discretization.element import build_element
 from fesd.discretization.options import DiscretizationOptions
 from fesd.discretization.variables import BoundaryPoint, Element, Interval
@@ -150,11 +150,11 @@ def _step_equilibration(
         upsilon = reformulation.switch_indicator(back_stage, back_point, fwd_stage, fwd_point)
         eta = _product(upsilon)
         if mode == "exact":
-            # The exact condition of [FESD (31)]. Imposed while a homotopy still
-            # smears the switch it would pin the grid and make the relaxed NLPs
-            # infeasible, so those see the "l2_relaxed" surrogate instead.
+            # The exact condition of [FESD (31)], in its own group: imposed while a
+            # homotopy still smears the switch, it pins the grid and makes the
+            # relaxed NLPs infeasible; a penalty surrogate instead biases the
+            # optimum. Homotopies leave it out; branch solves impose it.
             builder.equal(eta * dh, group=EXACT)
-            builder.add_cost(rho * eta * dh**2, group=SURROGATE)
             exact.append((eta, dh))
         elif mode == "l2_relaxed":
             builder.add_cost(rho * eta * dh**2)

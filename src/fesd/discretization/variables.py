@@ -35,7 +35,9 @@ class VariableRegistry:
         self._init: list[np.ndarray] = []
         self._slices: dict[str, slice] = {}
         self._n = 0
-        self._positions: dict[str, int] | None = None
+        # Position in w of every symbol (by identity), and its (block, offset).
+        self._positions: dict[int, int] = {}
+        self._block_of: list[tuple[int, int]] = []
 
     def add(
         self,
@@ -54,23 +56,34 @@ class VariableRegistry:
         self._ub.append(np.broadcast_to(np.asarray(ub, dtype=float), (size,)).copy())
         self._init.append(np.broadcast_to(np.asarray(init, dtype=float), (size,)).copy())
         self._slices[name] = slice(self._n, self._n + size)
+        block = len(self._symbols) - 1
+        for i in range(size):
+            self._positions[sym[i].element_hash()] = self._n + i
+            self._block_of.append((block, i))
         self._n += size
-        self._positions = None
         return sym
 
     def index(self, expr: ca.SX) -> np.ndarray:
         """Positions in ``w`` of the entries of a matrix of decision-variable symbols."""
-        if self._positions is None:
-            w = self.w
-            self._positions = {w[i].name(): i for i in range(self._n)}
         out = np.empty(expr.shape, dtype=int)
         for r in range(expr.size1()):
             for c in range(expr.size2()):
                 e = expr[r, c]
-                if not e.is_symbolic() or e.name() not in self._positions:
+                pos = self._positions.get(e.element_hash()) if e.is_symbolic() else None
+                if pos is None:
                     raise ValueError(f"entry ({r}, {c}) is not a decision variable")
-                out[r, c] = self._positions[e.name()]
+                out[r, c] = pos
         return out
+
+    def set_bounds(self, expr: ca.SX, lb: np.ndarray, ub: np.ndarray) -> None:
+        """Intersect the bounds of the decision variables in ``expr`` with ``[lb, ub]``."""
+        idx = self.index(ca.vec(expr)).ravel()
+        lb = np.broadcast_to(np.asarray(lb, dtype=float), idx.shape)
+        ub = np.broadcast_to(np.asarray(ub, dtype=float), idx.shape)
+        for i, lo, hi in zip(idx, lb, ub, strict=True):
+            block, offset = self._block_of[int(i)]
+            self._lb[block][offset] = max(self._lb[block][offset], lo)
+            self._ub[block][offset] = min(self._ub[block][offset], hi)
 
     def __len__(self) -> int:
         return self._n

@@ -1,13 +1,14 @@
 """Programs with complementarity constraints: data, relaxations, homotopy, branch solves."""
 
 from fesd.mpcc.homotopy import HomotopyOptions, HomotopySolver, MpccResult, NlpSolveStats
-from fesd.mpcc.polish import BranchNewton, BranchSolution
+from fesd.mpcc.polish import BranchNewton, BranchNlp, BranchSolution, separable_support
 from fesd.mpcc.problem import Mpcc, load_nosbench
 from fesd.mpcc.relaxations import RELAXATIONS, relax
 
 __all__ = [
     "RELAXATIONS",
     "BranchNewton",
+    "BranchNlp",
     "BranchSolution",
     "HomotopyOptions",
     "HomotopySolver",
@@ -16,4 +17,5 @@ __all__ = [
     "NlpSolveStats",
     "load_nosbench",
     "relax",
+    "separable_support",
 ]

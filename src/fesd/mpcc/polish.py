@@ -20,7 +20,7 @@ import numpy as np
 from fesd.mpcc.problem import Mpcc
 from fesd.numeric import NumericFunction
 
-__all__ = ["BranchNewton", "BranchSolution"]
+__all__ = ["BranchNewton", "BranchNlp", "BranchSolution", "separable_support"]
 
 
 @dataclass(frozen=True)
@@ -33,6 +33,105 @@ class BranchSolution:
     residual: float
     sign_violation: float
     message: str
+
+
+def separable_support(mpcc: Mpcc, side: ca.SX) -> list[list[int] | None]:
+    """Per entry of ``side``: its variables if it is a positive combination of nonnegative ones.
+
+    Such an entry is zero exactly when each of those variables is; ``None``
+    marks entries without that structure.
+    """
+    n = int(side.numel())
+    if n == 0:
+        return []
+    # Jointly in (w, p), so that coefficients depending on p also count as nonlinear.
+    nonlinear = ca.which_depends(side, ca.vertcat(mpcc.w, mpcc.p), 2, True)
+    jac = ca.jacobian(side, mpcc.w)
+    J_csc = ca.DM(ca.Function("J", [mpcc.w, mpcc.p], [jac])(mpcc.w0, mpcc.p0))
+    colidx, rowidx = J_csc.sparsity().get_ccs()
+    nz = np.asarray(J_csc.nonzeros(), dtype=float)
+    support: list[list[tuple[int, float]]] = [[] for _ in range(n)]
+    for col in range(J_csc.size2()):
+        for k in range(colidx[col], colidx[col + 1]):
+            support[rowidx[k]].append((col, nz[k]))
+    out: list[list[int] | None] = []
+    for i in range(n):
+        ok = (
+            not nonlinear[i]
+            and bool(support[i])
+            and all(c > 0 and mpcc.lbw[j] >= 0 for j, c in support[i])
+        )
+        out.append([j for j, _ in support[i]] if ok else None)
+    return out
+
+
+class BranchNlp:
+    """The MPCC on one branch as a smooth NLP (the tightened NLP), solved by IPOPT.
+
+    Zero sides that are combinations of nonnegative variables fix those
+    variables to zero through their bounds; other zero sides become
+    equality constraints. A solution is exactly complementary and, where the
+    branch is the right one, a stationary point of the MPCC (B-stationarity
+    is not verified). The NLP depends on the branch, so it is built per call;
+    it is meant for the one final solve after a homotopy.
+    """
+
+    def __init__(self, mpcc: Mpcc, ipopt_options: dict | None = None) -> None:
+        self.mpcc = mpcc
+        self._support_G = separable_support(mpcc, mpcc.G)
+        self._support_H = separable_support(mpcc, mpcc.H)
+        self._ipopt = {
+            "print_level": 0,
+            "sb": "yes",
+            "bound_relax_factor": 0.0,
+            "tol": 1e-10,
+            **(ipopt_options or {}),
+        }
+
+    def solve(
+        self,
+        w0: np.ndarray,
+        p: np.ndarray,
+        mask: np.ndarray,
+        *,
+        extra_equalities: ca.SX | None = None,
+    ) -> tuple[np.ndarray, str, int]:
+        """Solve the branch ``mask`` (1 where ``G_i`` is zero) from ``w0``.
+
+        ``extra_equalities`` (SX in ``w, p``, ``= 0``) are added as
+        constraints. Returns ``(w, ipopt_status, iterations)``.
+        """
+        mpcc = self.mpcc
+        lbw, ubw = mpcc.lbw.copy(), mpcc.ubw.copy()
+        rows: list[ca.SX] = []
+        for side, supports, zero in (
+            (mpcc.G, self._support_G, mask > 0.5),
+            (mpcc.H, self._support_H, mask <= 0.5),
+        ):
+            for i in np.flatnonzero(zero):
+                support = supports[i]
+                if support is None:
+                    rows.append(side[int(i)])
+                else:
+                    lbw[support] = 0.0
+                    ubw[support] = 0.0
+        if extra_equalities is not None and extra_equalities.numel():
+            rows.append(extra_equalities)
+        eq = ca.vertcat(*rows) if rows else ca.SX(0, 1)
+        g = ca.vertcat(mpcc.g, eq)
+        lbg = np.concatenate([mpcc.lbg, np.zeros(int(eq.numel()))])
+        ubg = np.concatenate([mpcc.ubg, np.zeros(int(eq.numel()))])
+        solver = ca.nlpsol(
+            "branch_nlp",
+            "ipopt",
+            {"x": mpcc.w, "p": mpcc.p, "f": mpcc.f, "g": g},
+            {"print_time": False, "error_on_fail": False, "ipopt": self._ipopt},
+        )
+        w_start = np.clip(w0, lbw, ubw)
+        sol = solver(x0=w_start, p=p, lbx=lbw, ubx=ubw, lbg=lbg, ubg=ubg)
+        st = solver.stats()
+        w = np.asarray(sol["x"], dtype=float).ravel()
+        return w, str(st.get("return_status", "unknown")), int(st.get("iter_count", 0))
 
 
 class BranchNewton:
@@ -89,7 +188,7 @@ class BranchNewton:
         per_variable: dict[int, list[ca.SX]] = {}
         rows: list[ca.SX] = []
         for side, weight in ((mpcc.G, mask), (mpcc.H, 1 - mask)):
-            for i, support in enumerate(self._separable_support(side)):
+            for i, support in enumerate(separable_support(mpcc, side)):
                 if support is None:
                     rows.append(weight[i] * side[i])
                 else:
@@ -101,32 +200,6 @@ class BranchNewton:
                 combined = ca.fmax(combined, wt)
             rows.append(combined * mpcc.w[j])
         return ca.vertcat(*rows) if rows else ca.SX(0, 1)
-
-    def _separable_support(self, side: ca.SX) -> list[list[int] | None]:
-        """Per entry: its variables if it is a positive combination of nonnegative ones."""
-        mpcc = self.mpcc
-        n = int(side.numel())
-        if n == 0:
-            return []
-        # Jointly in (w, p), so that coefficients depending on p also count as nonlinear.
-        nonlinear = ca.which_depends(side, ca.vertcat(mpcc.w, mpcc.p), 2, True)
-        jac = ca.jacobian(side, mpcc.w)
-        J_csc = ca.DM(ca.Function("J", [mpcc.w, mpcc.p], [jac])(mpcc.w0, mpcc.p0))
-        colidx, rowidx = J_csc.sparsity().get_ccs()
-        nz = np.asarray(J_csc.nonzeros(), dtype=float)
-        support: list[list[tuple[int, float]]] = [[] for _ in range(n)]
-        for col in range(J_csc.size2()):
-            for k in range(colidx[col], colidx[col + 1]):
-                support[rowidx[k]].append((col, nz[k]))
-        out: list[list[int] | None] = []
-        for i in range(n):
-            ok = (
-                not nonlinear[i]
-                and bool(support[i])
-                and all(c > 0 and mpcc.lbw[j] >= 0 for j, c in support[i])
-            )
-            out.append([j for j, _ in support[i]] if ok else None)
-        return out
 
     def mask_from(self, w: np.ndarray, p: np.ndarray) -> np.ndarray:
         """The branch a point suggests: in each pair the smaller side is the zero side."""

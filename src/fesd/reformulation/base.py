@@ -91,6 +91,10 @@ class Reformulation(ABC):
         the boundary between the backward and the forward element.
         """
 
+    def stage_guess(self, x: np.ndarray, p: np.ndarray) -> dict[str, np.ndarray]:
+        """A consistent guess of the stage algebraics at a known state."""
+        return {}
+
     @abstractmethod
     def filippov_multipliers(self, x: ca.SX, p: ca.SX, alg: StageAlgebraics) -> ca.SX:
         """Convex-combination weights ``theta`` of all regions, concatenated."""

@@ -123,6 +123,17 @@ class StewartReformulation(Reformulation):
             lam[sl] = g[sl] - mu[k]
         return {"lam": lam, "mu": mu}
 
+    def stage_guess(self, x: np.ndarray, p: np.ndarray) -> dict[str, np.ndarray]:
+        """Multipliers of ``x``, weights spread over the regions of smallest indicator."""
+        values = self.point_values(x, p)
+        lam = values["lam"]
+        theta = np.zeros_like(lam)
+        for k in range(self._n_sub):
+            sl = slice(int(self._offsets[k]), int(self._offsets[k + 1]))
+            active = lam[sl] <= 1e-12 * max(1.0, float(np.abs(lam[sl]).max()))
+            theta[sl] = active / active.sum()
+        return {"theta": theta, **values}
+
     def switch_indicator(
         self,
         back_stage: ca.SX,

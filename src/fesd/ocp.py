@@ -1,0 +1,728 @@
+"""Direct optimal control of Filippov systems with FESD [FESD §5].
+
+Problems are written as on paper, in the style of CasADi's Opti stack::
+
+    ocp = fesd.Ocp(model, t_final=4.0, n_intervals=6, n_stages=3)
+    ocp.minimize(ocp.integral(ca.sumsqr(u)) + ocp.at_tf(ca.sumsqr(x)))
+    ocp.subject_to(ocp.at_t0(x) == x0)
+    ocp.subject_to(ocp.bounded(-10, u, 10))
+    ocp.subject_to(ocp.at_tf(x[:2]) == [0, 0])
+    result = ocp.solve()
+
+The horizon has ``n_intervals`` control intervals with piecewise-constant
+controls, each discretised by one FESD interval (or by standard time
+stepping, or by the smoothing baseline: ``method``). Everything becomes one
+`Mpcc`, solved by the relaxation homotopy and finished by a branch NLP.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, replace
+
+import casadi as ca
+import numpy as np
+
+from fesd.discretization import (
+    BoundaryPoint,
+    DiscretizationOptions,
+    Interval,
+    ProblemBuilder,
+    build_interval,
+)
+from fesd.discretization.builder import EXACT, MAIN
+from fesd.discretization.element import add_point_variables
+from fesd.discretization.options import check_choice, split_options
+from fesd.model import FilippovModel, as_column
+from fesd.mpcc import BranchNlp, HomotopyOptions, HomotopySolver, Mpcc
+from fesd.numeric import NumericFunction
+from fesd.reformulation import SmoothedReformulation, StewartReformulation
+from fesd.results import OcpResult, active_sets, switch_times_of
+
+__all__ = ["METHODS", "Constraint", "Cost", "FreeTime", "Ocp", "OcpOptions"]
+
+#: ``"fesd"``, ``"time_stepping"`` (standard, fixed h) or ``"smoothing"`` (tanh baseline).
+METHODS = ("fesd", "time_stepping", "smoothing")
+
+_INF = math.inf
+
+# A region counts as active for the branch NLP when its weight exceeds this
+# at some stage: far above what a relaxation leaves in inactive regions
+# once the homotopy is near its end, far below an active region's weight.
+_BRANCH_ACTIVE = 1e-3
+# Relative slack by which a branch NLP may exceed the cost of the relaxed point
+# it starts from (the relaxation's cost approaches the MPCC's from below).
+_BRANCH_COST_SLACK = 1e-3
+
+
+@dataclass(frozen=True)
+class FreeTime:
+    """A free final time ``lb <= T <= ub`` (time-optimal problems), initial guess ``guess``."""
+
+    guess: float
+    lb: float = 0.0
+    ub: float = _INF
+
+    def __post_init__(self) -> None:
+        for name in ("guess", "lb", "ub"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or math.isnan(v):
+                raise ValueError(f"t_final.{name}: expected a number, got {v!r}")
+        if not (0.0 <= self.lb <= self.guess <= self.ub) or not math.isfinite(self.guess):
+            raise ValueError(
+                "t_final: expected 0 <= lb <= guess <= ub with a finite guess, "
+                f"got lb={self.lb}, guess={self.guess}, ub={self.ub}"
+            )
+
+
+@dataclass(frozen=True)
+class OcpOptions:
+    """Options of the optimal control transcription.
+
+    Parameters
+    ----------
+    method : str
+        One of `METHODS`.
+    smoothing_sigmas : tuple of float
+        Continuation of the smoothing parameter (``method="smoothing"``).
+    polish : bool
+        Finish the homotopy by the branch NLP of its active set (exact
+        complementarity and exact step equilibration).
+    polish_below : float
+        Try the branch NLP as soon as the complementarity residual of a
+        homotopy step is below this (and once more at the end).
+    constraints_everywhere : bool
+        Impose path constraints at every RK stage value, not only at the
+        control interval boundaries.
+    """
+
+    method: str = "fesd"
+    smoothing_sigmas: tuple[float, ...] = (1e-1, 1e-2, 1e-3)
+    polish: bool = True
+    polish_below: float = 1e-4
+    constraints_everywhere: bool = False
+
+    def __post_init__(self) -> None:
+        check_choice("method", self.method, METHODS)
+        sig = tuple(self.smoothing_sigmas)
+        if not sig or not all(isinstance(s, (int, float)) and s > 0 for s in sig):
+            raise ValueError(
+                f"smoothing_sigmas: expected positive numbers, got {self.smoothing_sigmas!r}"
+            )
+        object.__setattr__(self, "smoothing_sigmas", sig)
+        if not isinstance(self.polish_below, (int, float)) or not self.polish_below >= 0:
+            raise ValueError(f"polish_below: expected a number >= 0, got {self.polish_below!r}")
+        for name in ("polish", "constraints_everywhere"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"{name}: expected True or False, got {getattr(self, name)!r}")
+
+
+@dataclass(frozen=True)
+class Cost:
+    """``integral of lagrange dt + mayer`` (mayer evaluated at the final time)."""
+
+    lagrange: ca.SX
+    mayer: ca.SX
+
+    def __add__(self, other: object) -> Cost:
+        o = _as_cost(other)
+        return Cost(self.lagrange + o.lagrange, self.mayer + o.mayer)
+
+    __radd__ = __add__
+
+    def __mul__(self, factor: float) -> Cost:
+        return Cost(self.lagrange * factor, self.mayer * factor)
+
+    __rmul__ = __mul__
+
+
+@dataclass(frozen=True)
+class Constraint:
+    """``lb <= expr <= ub`` evaluated ``where`` (``"t0"``, ``"tf"`` or ``"path"``)."""
+
+    expr: ca.SX
+    lb: np.ndarray
+    ub: np.ndarray
+    where: str
+
+
+class _Evaluated:
+    """An expression in ``x, u`` (and ``T``) evaluated at the start or end of the horizon."""
+
+    def __init__(self, expr: ca.SX, where: str) -> None:
+        self.expr, self.where = expr, where
+
+    def _constraint(self, lb, ub) -> Constraint:
+        n = int(self.expr.numel())
+        return Constraint(self.expr, _vec(lb, n, "lb"), _vec(ub, n, "ub"), self.where)
+
+    def __eq__(self, value) -> Constraint:  # type: ignore[override]
+        return self._constraint(value, value)
+
+    def __le__(self, value) -> Constraint:
+        return self._constraint(-_INF, value)
+
+    def __ge__(self, value) -> Constraint:
+        return self._constraint(value, _INF)
+
+    __hash__ = None  # type: ignore[assignment]
+
+    def __add__(self, other: object) -> Cost:
+        return _as_cost(self) + other
+
+    __radd__ = __add__
+
+    def __mul__(self, factor: float) -> Cost:
+        return _as_cost(self) * factor
+
+    __rmul__ = __mul__
+
+
+def _as_cost(term: object) -> Cost:
+    if isinstance(term, Cost):
+        return term
+    if isinstance(term, _Evaluated):
+        if term.where != "tf":
+            raise ValueError("cost: only at_tf(...) terms can be part of a cost")
+        return Cost(ca.SX(0), term.expr)
+    if isinstance(term, (int, float, ca.SX)):
+        return Cost(ca.SX(0), ca.SX(term))
+    raise ValueError(f"cost: expected integral(...), at_tf(...) or a number, got {term!r}")
+
+
+def _vec(value, n: int, name: str) -> np.ndarray:
+    arr = np.asarray(value, dtype=float).ravel()
+    if arr.size == 1:
+        arr = np.full(n, float(arr[0]))
+    if arr.shape != (n,):
+        raise ValueError(f"{name}: expected {n} entries, got {arr.size}")
+    if np.any(np.isnan(arr)):
+        raise ValueError(f"{name}: entries must not be NaN")
+    return arr
+
+
+def _parse_comparison(expr: ca.SX) -> Constraint:
+    """Read ``a <= b``, ``a >= b`` or ``a == b`` (one side constant) into a path constraint."""
+    rows, lbs, ubs = [], [], []
+    for i in range(int(expr.numel())):
+        e = expr[i]
+        if e.is_op(ca.OP_LE) or e.is_op(ca.OP_LT):
+            a, b = e.dep(0), e.dep(1)
+            if b.is_constant():
+                rows.append(a), lbs.append(-_INF), ubs.append(float(ca.DM(b)))
+            elif a.is_constant():
+                rows.append(b), lbs.append(float(ca.DM(a))), ubs.append(_INF)
+            else:
+                rows.append(a - b), lbs.append(-_INF), ubs.append(0.0)
+        elif e.is_op(ca.OP_EQ):
+            a, b = e.dep(0), e.dep(1)
+            rows.append(a - b), lbs.append(0.0), ubs.append(0.0)
+        else:
+            raise ValueError(
+                f"constraint: expected a comparison (<=, >=, ==) of CasADi expressions, got {e}"
+            )
+    return Constraint(ca.vertcat(*rows), np.array(lbs), np.array(ubs), "path")
+
+
+class Ocp:
+    """An optimal control problem for a `FilippovModel`.
+
+    Parameters
+    ----------
+    model : FilippovModel
+    t_final : float or FreeTime
+        Horizon length, or a free final time.
+    n_intervals : int
+        Number of control intervals ``N`` (piecewise-constant controls).
+    discretization : DiscretizationOptions, optional
+    options : OcpOptions, optional
+    **kwargs
+        Fields of `DiscretizationOptions` or `OcpOptions` by name
+        (``n_elements``, ``n_stages``, ``scheme``, ``method``, ...).
+    """
+
+    def __init__(
+        self,
+        model: FilippovModel,
+        *,
+        t_final: float | FreeTime,
+        n_intervals: int,
+        discretization: DiscretizationOptions | None = None,
+        options: OcpOptions | None = None,
+        **kwargs,
+    ) -> None:
+        if not isinstance(model, FilippovModel):
+            raise ValueError(f"model: expected a FilippovModel, got {type(model).__name__}")
+        if isinstance(n_intervals, bool) or not isinstance(n_intervals, int) or n_intervals < 1:
+            raise ValueError(f"n_intervals: expected an integer >= 1, got {n_intervals!r}")
+        if not isinstance(t_final, FreeTime):
+            if isinstance(t_final, bool) or not isinstance(t_final, (int, float)):
+                raise ValueError(f"t_final: expected a number > 0 or FreeTime, got {t_final!r}")
+            if not (math.isfinite(t_final) and t_final > 0):
+                raise ValueError(f"t_final: expected a finite number > 0, got {t_final!r}")
+        kw_d, kw_o = split_options(kwargs, DiscretizationOptions, OcpOptions)
+        d = discretization or DiscretizationOptions()
+        o = options or OcpOptions()
+        o = replace(o, **kw_o) if kw_o else o
+        d = replace(d, **kw_d) if kw_d else d
+        d = replace(d, fesd=o.method == "fesd")
+        self.model = model
+        self.options = o
+        self.discretization = d
+        self.n_intervals = n_intervals
+        self.t_final = t_final
+        self.x, self.u, self.p = model.x, model.u, model.p
+        #: The final time: a symbol usable in costs and constraints when free.
+        self.T = ca.SX.sym("T") if isinstance(t_final, FreeTime) else ca.SX(float(t_final))
+        self._cost: Cost | None = None
+        self._constraints: list[Constraint] = []
+        self._p_values = np.zeros(model.n_p)
+        self._built = None
+
+    # -- writing the problem -------------------------------------------------
+
+    def integral(self, expr) -> Cost:
+        """``int_0^T expr(x, u) dt``, by the RK quadrature of every element."""
+        return Cost(self._check_expr(expr, "integral", allow_T=False), ca.SX(0))
+
+    def at_t0(self, expr) -> _Evaluated:
+        """An expression in ``x`` evaluated at ``t = 0``."""
+        return _Evaluated(self._check_expr(expr, "at_t0", allow_T=True), "t0")
+
+    def at_tf(self, expr) -> _Evaluated:
+        """An expression in ``x``, ``u`` and ``T`` evaluated at ``t = T``."""
+        return _Evaluated(self._check_expr(expr, "at_tf", allow_T=True), "tf")
+
+    def bounded(self, lb, expr, ub) -> Constraint:
+        """``lb <= expr <= ub``: a path constraint, or at t0/tf for ``at_t0/at_tf(...)``."""
+        where = "path"
+        if isinstance(expr, _Evaluated):
+            where, expr = expr.where, expr.expr
+        else:
+            expr = self._check_expr(expr, "bounded", allow_T=True)
+        n = int(expr.numel())
+        lb_arr, ub_arr = _vec(lb, n, "lb"), _vec(ub, n, "ub")
+        if np.any(lb_arr > ub_arr):
+            i = int(np.argmax(lb_arr > ub_arr))
+            raise ValueError(f"lb: exceeds ub at entry {i} ({lb_arr[i]} > {ub_arr[i]})")
+        return Constraint(expr, lb_arr, ub_arr, where)
+
+    def minimize(self, cost) -> None:
+        """Set the objective (an integral, an ``at_tf`` term, ``T``, or a sum of them)."""
+        self._cost = _as_cost(cost)
+        self._built = None
+
+    def subject_to(self, constraint: Constraint | ca.SX) -> None:
+        """Add a constraint: ``bounded(...)``, ``at_t0/at_tf(...) == / <= / >= value``
+        or a CasADi comparison of path expressions (``v <= 2``)."""
+        if isinstance(constraint, ca.SX):
+            constraint = _parse_comparison(self._check_expr(constraint, "constraint", True))
+        if not isinstance(constraint, Constraint):
+            raise ValueError(
+                f"constraint: expected a Constraint or a CasADi comparison, got {constraint!r}"
+            )
+        if np.any(constraint.lb > constraint.ub):
+            i = int(np.argmax(constraint.lb > constraint.ub))
+            raise ValueError(f"lb: exceeds ub at entry {i}")
+        self._constraints.append(constraint)
+        self._built = None
+
+    def set_parameters(self, values) -> None:
+        """Numeric values of the model parameters ``p``."""
+        arr = np.asarray(values, dtype=float).ravel()
+        if arr.size != self.model.n_p or not np.all(np.isfinite(arr)):
+            raise ValueError(f"p: expected {self.model.n_p} finite values, got {values!r}")
+        self._p_values = arr
+
+    def _check_expr(self, expr, name: str, allow_T: bool) -> ca.SX:
+        if isinstance(expr, (list, tuple, np.ndarray, int, float, ca.DM)):
+            expr = as_column(expr, name)
+        if not isinstance(expr, ca.SX):
+            raise ValueError(f"{name}: expected a CasADi SX expression, got {type(expr).__name__}")
+        allowed = [self.x, self.u, self.p] + ([self.T] if allow_T and self.T.is_symbolic() else [])
+        known = {s.element_hash() for a in allowed for s in ca.symvar(a)} if allowed else set()
+        foreign = sorted(str(s) for s in ca.symvar(expr) if s.element_hash() not in known)
+        if foreign:
+            raise ValueError(
+                f"{name}: depends on {foreign}, which are not states, controls, parameters "
+                "or the final time of the problem"
+            )
+        return ca.vec(expr)
+
+    # -- transcription -------------------------------------------------------
+
+    def _build(self) -> _Transcription:
+        if self._built is None:
+            if self._cost is None:
+                raise ValueError("cost: call minimize(...) before solve()")
+            self._built = _Transcription(self)
+        return self._built
+
+    def solve(
+        self,
+        *,
+        x_guess: Sequence[float] | Callable[[float], np.ndarray] | None = None,
+        u_guess: Sequence[float] | np.ndarray | None = None,
+        solver: HomotopyOptions | None = None,
+        **solver_options,
+    ) -> OcpResult:
+        """Solve the problem.
+
+        Parameters
+        ----------
+        x_guess : array (n_x,) or callable t -> array, optional
+            Initial guess of the state trajectory (default: zeros, or the
+            fixed initial state).
+        u_guess : array (n_u,) or (n_intervals, n_u), optional
+        solver : HomotopyOptions, optional
+        **solver_options
+            Fields of `HomotopyOptions` by name (``comp_tol``, ``max_iter``, ...).
+        """
+        (kw,) = split_options(solver_options, HomotopyOptions)
+        s_opts = solver or HomotopyOptions()
+        s_opts = replace(s_opts, **kw) if kw else s_opts
+        return self._build().solve(x_guess, u_guess, s_opts)
+
+
+class _Transcription:
+    """The discretised problem of an `Ocp`, built once."""
+
+    def __init__(self, ocp: Ocp) -> None:
+        t_build = time.perf_counter()
+        self.ocp = ocp
+        model, d, o = ocp.model, ocp.discretization, ocp.options
+        N = ocp.n_intervals
+        b = ProblemBuilder()
+        self.builder = b
+        reg = b.variables
+        p_model = b.parameters.add("p", model.n_p)
+        if o.method == "smoothing":
+            self._sigma = b.parameters.add("smoothing_sigma", 1, o.smoothing_sigmas[0])
+            reform = SmoothedReformulation(model, self._sigma)
+        else:
+            self._sigma = None
+            reform = StewartReformulation(model)
+        self.reformulation = reform
+
+        free_time = isinstance(ocp.t_final, FreeTime)
+        if free_time:
+            ft = ocp.t_final
+            T = reg.add("T", 1, ft.lb, ft.ub, ft.guess)
+            T_nominal = ft.guess
+        else:
+            T = float(ocp.t_final)
+            T_nominal = T
+        self.T, self.T_nominal = T, T_nominal
+        T_sub = T if free_time else ca.SX(T)
+
+        x_lb, x_ub, u_lb, u_ub, rows = self._sort_constraints(ocp)
+        x0 = reg.add("x0", model.n_x)
+        start: BoundaryPoint | None = None
+        if d.fesd:
+            alg0 = add_point_variables(b, reform.point_layout(), "x0")
+            b.equal(reform.point_conditions(x0, p_model, alg0))
+            start = BoundaryPoint(alg=alg0)
+
+        length = T / N
+        tab = d.tableau
+        intervals: list[Interval] = []
+        us: list[ca.SX] = []
+        lagrange = ca.Function("L", [model.x, model.u, model.p], [ocp._cost.lagrange])
+        cost = ca.SX(0)
+        x_k = x0
+        everywhere = o.constraints_everywhere
+        for k in range(N):
+            u_k = reg.add(f"u{k}", model.n_u, u_lb, u_ub, 0.0)
+            us.append(u_k)
+            for expr, lb, ub in rows["path"]:
+                b.bound(_subst(expr, ocp, x_k, u_k, p_model, T_sub), lb, ub)
+            iv = build_interval(
+                b,
+                reform,
+                d,
+                x_start=x_k,
+                u=u_k,
+                p=p_model,
+                length=length,
+                start=start,
+                label=f"k{k}",
+            )
+            intervals.append(iv)
+            cost = cost + iv.quadrature(lambda x, u: lagrange(x, u, p_model), tab.b)
+            for e in iv.elements:
+                for st in e.stages:
+                    _set_bounds(reg, st.x, x_lb, x_ub)
+                    if everywhere:
+                        for expr, lb, ub in rows["path"]:
+                            b.bound(_subst(expr, ocp, st.x, u_k, p_model, T_sub), lb, ub)
+                _set_bounds(reg, e.x_end, x_lb, x_ub)
+            x_k, start = iv.x_end, iv.end
+        x_N, u_last = x_k, us[-1]
+        _set_bounds(reg, x0, x_lb, x_ub)
+        for expr, lb, ub in rows["t0"]:
+            b.bound(_subst(expr, ocp, x0, us[0], p_model, T_sub), lb, ub)
+        for expr, lb, ub in rows["tf"]:
+            b.bound(_subst(expr, ocp, x_N, u_last, p_model, T_sub), lb, ub)
+        cost = cost + _subst(ocp._cost.mayer, ocp, x_N, u_last, p_model, T_sub)
+        b.add_cost(cost)
+        self.cost_expr = cost
+        self.intervals = intervals
+        self.us, self.x0, self.x_N = us, x0, x_N
+
+        # The exact problem (residuals), and the one the homotopy and the branch
+        # NLP solve: without exact step equilibration, which the branch NLP
+        # imposes in its branch form instead.
+        self.mpcc_exact = Mpcc(**b.mpcc_fields((MAIN, EXACT)), name="ocp")
+        self.mpcc_relaxed = Mpcc(**b.mpcc_fields((MAIN,)), name="ocp")
+        # (element before, element after, dh) of every interior boundary with
+        # exact step equilibration, by global element index.
+        n_fe = d.n_elements
+        self._step_eq = [
+            (k * n_fe + n, k * n_fe + n + 1, dh)
+            for k, iv in enumerate(intervals)
+            for n, (_, dh) in enumerate(iv.step_equilibration)
+        ]
+        # Readout of everything a result reports.
+        elements = [e for iv in intervals for e in iv.elements]
+        xb = ca.horzcat(x0, *[e.x_end for e in elements]).T
+        xs = ca.horzcat(*[st.x for e in elements for st in e.stages]).T
+        theta = ca.horzcat(
+            *[
+                reform.filippov_multipliers(st.x, p_model, st.alg)
+                for e in elements
+                for st in e.stages
+            ]
+        ).T
+        h = ca.vertcat(*[e.h for e in elements])
+        self._readout = NumericFunction(
+            ca.Function(
+                "ocp_readout",
+                [reg.w, b.parameters.p],
+                [xb, xs, theta, h, ca.horzcat(*us).T, cost, T_sub],
+            ),
+            keep_shape=True,
+        )
+        self._elements = elements
+        self.build_time = time.perf_counter() - t_build
+        self._homotopy: HomotopySolver | None = None
+
+    @staticmethod
+    def _sort_constraints(ocp: Ocp):
+        """Split constraints into variable bounds (on x or u) and rows by location."""
+        model = ocp.model
+        x_lb, x_ub = np.full(model.n_x, -_INF), np.full(model.n_x, _INF)
+        u_lb, u_ub = np.full(model.n_u, -_INF), np.full(model.n_u, _INF)
+        x_pos = {model.x[i].element_hash(): i for i in range(model.n_x)}
+        u_pos = {model.u[i].element_hash(): i for i in range(model.n_u)}
+        rows: dict[str, list] = {"path": [], "t0": [], "tf": []}
+        for con in ocp._constraints:
+            for i in range(int(con.expr.numel())):
+                e, lb, ub = con.expr[i], con.lb[i], con.ub[i]
+                h = e.element_hash() if e.is_symbolic() else None
+                if con.where == "path" and h in x_pos:
+                    j = x_pos[h]
+                    x_lb[j], x_ub[j] = max(x_lb[j], lb), min(x_ub[j], ub)
+                elif con.where == "path" and h in u_pos:
+                    j = u_pos[h]
+                    u_lb[j], u_ub[j] = max(u_lb[j], lb), min(u_ub[j], ub)
+                else:
+                    rows[con.where].append((e, lb, ub))
+        for name, lo, hi in (("x", x_lb, x_ub), ("u", u_lb, u_ub)):
+            if np.any(lo > hi):
+                j = int(np.argmax(lo > hi))
+                raise ValueError(
+                    f"constraint: bounds on {name}[{j}] are inconsistent ({lo[j]} > {hi[j]})"
+                )
+        return x_lb, x_ub, u_lb, u_ub, rows
+
+    # -- solving -------------------------------------------------------------
+
+    def _parameters(self, sigma: float | None = None) -> np.ndarray:
+        b = self.builder
+        p = b.parameters.p0.copy()
+        p[b.parameters.slice_of("p")] = self.ocp._p_values
+        if self._sigma is not None:
+            p[b.parameters.slice_of("smoothing_sigma")] = (
+                self.ocp.options.smoothing_sigmas[0] if sigma is None else sigma
+            )
+        return p
+
+    def initial_guess(self, x_guess, u_guess, p: np.ndarray) -> np.ndarray:
+        ocp, reg = self.ocp, self.builder.variables
+        model = ocp.model
+        w = self.mpcc_relaxed.w0.copy()
+        if callable(x_guess):
+            x_at = x_guess
+        else:
+            fixed = self._fixed_x0()
+            x_const = (
+                np.zeros(model.n_x) if x_guess is None else _vec(x_guess, model.n_x, "x_guess")
+            )
+            if x_guess is None and fixed is not None:
+                x_const = fixed
+            x_at = lambda t: x_const  # noqa: E731 - constant guess
+        N, T = ocp.n_intervals, self.T_nominal
+        if u_guess is not None:
+            u_arr = np.asarray(u_guess, dtype=float)
+            u_arr = np.tile(u_arr.ravel(), (N, 1)) if u_arr.ndim <= 1 else u_arr
+            if u_arr.shape != (N, model.n_u):
+                raise ValueError(
+                    f"u_guess: expected shape ({model.n_u},) or ({N}, {model.n_u}), "
+                    f"got {u_arr.shape}"
+                )
+            for k, u_k in enumerate(self.us):
+                w[reg.index(u_k).ravel()] = u_arr[k]
+        tab = ocp.discretization.tableau
+        p_model = ocp._p_values
+        hbar = T / (N * ocp.discretization.n_elements)
+        for n, e in enumerate(self._elements):
+            for c_i, st in zip(tab.c, e.stages, strict=True):
+                x_i = np.asarray(x_at((n + c_i) * hbar), dtype=float).ravel()
+                w[reg.index(st.x).ravel()] = x_i
+                guess = self.reformulation.stage_guess(x_i, p_model)
+                for name, value in guess.items():
+                    w[reg.index(st.alg[name]).ravel()] = value
+                    if e.end is not None and e.end.alg is not st.alg and name in e.end.alg:
+                        w[reg.index(e.end.alg[name]).ravel()] = value
+            w[reg.index(e.x_end).ravel()] = np.asarray(x_at((n + 1) * hbar), dtype=float).ravel()
+            if ocp.discretization.fesd:
+                w[reg.index(e.h).ravel()] = hbar
+        x0 = np.asarray(x_at(0.0), dtype=float).ravel()
+        w[reg.index(self.x0).ravel()] = x0
+        if ocp.discretization.fesd:
+            first = self.intervals[0].elements[0].start
+            for name, value in self.reformulation.point_values(x0, p_model).items():
+                w[reg.index(first.alg[name]).ravel()] = value
+        return np.clip(w, self.mpcc_relaxed.lbw, self.mpcc_relaxed.ubw)
+
+    def _fixed_x0(self) -> np.ndarray | None:
+        """The initial state if a constraint ``at_t0(x) == value`` fixes all of it."""
+        ocp = self.ocp
+        for con in ocp._constraints:
+            if con.where == "t0" and np.all(con.lb == con.ub) and con.expr.numel() == ocp.model.n_x:
+                if ca.is_equal(con.expr, ocp.x, 1):
+                    return con.lb
+        return None
+
+    def solve(self, x_guess, u_guess, options: HomotopyOptions) -> OcpResult:
+        t_start = time.perf_counter()
+        o = self.ocp.options
+        if self._homotopy is None or self._homotopy.options != options:
+            self._homotopy = HomotopySolver(self.mpcc_relaxed, options)
+        solver = self._homotopy
+        p = self._parameters()
+        w = self.initial_guess(x_guess, u_guess, p)
+        stats = []
+        if o.method == "smoothing":
+            result = None
+            for sigma in o.smoothing_sigmas:
+                p = self._parameters(sigma)
+                result = solver.solve(
+                    w,
+                    p,
+                    lam_x0=None if result is None else result.lam_x,
+                    lam_g0=None if result is None else result.lam_g,
+                )
+                stats.extend(result.nlp_stats)
+                w = result.w
+                if not result.success:
+                    break
+        else:
+            finisher = (lambda w_k, _res: self._finish(w_k, p, options)) if o.polish else None
+            result = solver.solve(w, p, finisher=finisher, finish_below=o.polish_below)
+            stats.extend(result.nlp_stats)
+            w = result.w
+        status, message = result.status, result.message
+        polished = result.message == "finished by a branch solve"
+        if o.polish and not polished and result.success and self.mpcc_exact.n_comp:
+            w_pol = self._finish(w, p, options)
+            if w_pol is not None:
+                w, polished = w_pol, True
+                message = message + "; finished by a branch solve"
+        return self._result(w, p, status, message, tuple(stats), polished, t_start)
+
+    def _finish(self, w: np.ndarray, p: np.ndarray, options: HomotopyOptions):
+        """The branch NLP's solution, if it is exactly complementary, feasible and
+        not worse than the relaxed point (a worse one means a wrong branch); else None."""
+        w_pol, ipopt_status, _ = self._branch_nlp(w, p, options)
+        exact = self.mpcc_exact
+        f_relaxed, f_branch = exact.objective_value(w, p), exact.objective_value(w_pol, p)
+        ok = (
+            ipopt_status in ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+            and exact.complementarity_residual(w_pol, p) <= options.comp_tol
+            and exact.constraint_violation(w_pol, p) <= 1e-6
+            and f_branch <= f_relaxed + _BRANCH_COST_SLACK * max(1.0, abs(f_relaxed))
+        )
+        return w_pol if ok else None
+
+    def _branch_nlp(self, w: np.ndarray, p: np.ndarray, options: HomotopyOptions):
+        mpcc = self.mpcc_relaxed
+        G, H = mpcc.complementarity_values(w, p)
+        mask = (G <= H).astype(float)
+        extra = []
+        if self._step_eq:
+            # Exact step equilibration on the branch: equal steps across every
+            # boundary where the active set does not change.
+            theta = self._readout(w, p)[2]
+            n_s = self.ocp.discretization.tableau.n_stages
+            sets = active_sets(theta.reshape(-1, n_s, theta.shape[1]), _BRANCH_ACTIVE)
+            extra = [dh for before, after, dh in self._step_eq if sets[before] == sets[after]]
+        ipopt = {
+            "tol": options.nlp_tol,
+            "max_iter": options.max_iter,
+            "max_cpu_time": options.max_cpu_time,
+            **options.ipopt_options,
+        }
+        return BranchNlp(mpcc, ipopt).solve(
+            w, p, mask, extra_equalities=ca.vertcat(*extra) if extra else None
+        )
+
+    def _result(self, w, p, status, message, stats, polished, t_start) -> OcpResult:
+        xb, xs, theta, h, u, cost, T = self._readout(w, p)
+        d = self.ocp.discretization
+        n_s = d.tableau.n_stages
+        t = np.concatenate([[0.0], np.cumsum(h.ravel())])
+        h = h.ravel()
+        theta = theta.reshape(len(h), n_s, -1)
+        sets = active_sets(theta)
+        t_stages = t[:-1, None] + h[:, None] * np.asarray(d.tableau.c)[None, :]
+        comp = self.mpcc_exact.complementarity_residual(w, p)
+        return OcpResult(
+            t=t,
+            x=xb,
+            h=h,
+            t_stages=t_stages,
+            x_stages=xs.reshape(len(h), n_s, -1),
+            theta=theta,
+            u=u,
+            t_controls=np.linspace(0.0, float(T[0, 0]), self.ocp.n_intervals + 1),
+            t_final=float(T[0, 0]),
+            cost=float(cost[0, 0]),
+            comp_residual=comp,
+            constraint_violation=self.mpcc_exact.constraint_violation(w, p),
+            switch_times=switch_times_of(t, sets)
+            if self.ocp.options.method != "smoothing"
+            else np.zeros(0),
+            status="success" if status == "solved" else "failed",
+            message=message,
+            nlp_stats=stats,
+            polished=polished,
+            build_time=self.build_time,
+            solve_time=time.perf_counter() - t_start,
+            w=w,
+        )
+
+
+def _set_bounds(reg, sym: ca.SX, lb: np.ndarray, ub: np.ndarray) -> None:
+    reg.set_bounds(sym, lb, ub)
+
+
+def _subst(expr: ca.SX, ocp: Ocp, x: ca.SX, u: ca.SX, p: ca.SX, T: ca.SX) -> ca.SX:
+    syms = [ocp.x, ocp.u, ocp.p]
+    vals = [x, u, p]
+    if ocp.T.is_symbolic():
+        syms.append(ocp.T)
+        vals.append(T)
+    return ca.substitute(expr, ca.vertcat(*syms), ca.vertcat(*vals))
