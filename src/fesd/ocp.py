@@ -48,6 +48,11 @@ METHODS = ("fesd", "time_stepping", "smoothing")
 
 _INF = math.inf
 
+# Adaptive barrier updates: far fewer IPOPT iterations than the monotone
+# default on the degenerate relaxed NLPs of optimal control (measured on the
+# Stewart–Anitescu and sliding-mode problems).
+_OCP_IPOPT = {"mu_strategy": "adaptive", "mu_oracle": "quality-function"}
+
 # A region counts as active for the branch NLP when its weight exceeds this
 # at some stage: far above what a relaxation leaves in inactive regions
 # once the homotopy is near its end, far below an active region's weight.
@@ -377,11 +382,12 @@ class Ocp:
             fixed initial state).
         u_guess : array (n_u,) or (n_intervals, n_u), optional
         solver : HomotopyOptions, optional
+            Default: `HomotopyOptions` with IPOPT's adaptive barrier strategy.
         **solver_options
             Fields of `HomotopyOptions` by name (``comp_tol``, ``max_iter``, ...).
         """
         (kw,) = split_options(solver_options, HomotopyOptions)
-        s_opts = solver or HomotopyOptions()
+        s_opts = solver or HomotopyOptions(ipopt_options=_OCP_IPOPT)
         s_opts = replace(s_opts, **kw) if kw else s_opts
         return self._build().solve(x_guess, u_guess, s_opts)
 

@@ -174,10 +174,6 @@ class HomotopySolver:
             # IPOPT's default relaxes bounds by 1e-8, which caps the reachable
             # complementarity residual far above comp_tol.
             "bound_relax_factor": 0.0,
-            # Adaptive barrier updates: far fewer iterations on the degenerate
-            # relaxed NLPs than the monotone default (measured on the OCPs).
-            "mu_strategy": "adaptive",
-            "mu_oracle": "quality-function",
             **opts.ipopt_options,
         }
         casadi_opts: dict = {"print_time": False, "error_on_fail": False}
