@@ -116,18 +116,21 @@ def run_nosnoc(
     spec: dict[str, Any],
     python: Path | None = None,
     timeout_s: float = DEFAULT_TIMEOUT_S,
+    runner: Path | None = None,
 ) -> dict[str, Any]:
     """Run ``nosnoc_runner.py`` on ``spec`` with ``python`` and return its JSON result.
 
     The spec is sent as JSON on stdin; the runner prints one JSON object on stdout (nosnoc's
-    own output goes to stderr). ``python`` defaults to ``ensure_nosnoc_venv()``. Raises
+    own output goes to stderr). ``python`` defaults to ``ensure_nosnoc_venv()``. ``runner``
+    selects another runner script with the same JSON protocol (default ``RUNNER``, the
+    simulation runner; e.g. ``nosnoc_ocp_runner.py`` for optimal control). Raises
     ``NosnocRunError`` on timeout, a non-zero exit status or a result with ``ok`` false.
     """
     if python is None:
         python = ensure_nosnoc_venv()
     try:
         proc = subprocess.run(
-            [str(python), str(RUNNER)],
+            [str(python), str(RUNNER if runner is None else runner)],
             input=json.dumps(spec),
             capture_output=True,
             text=True,

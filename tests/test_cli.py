@@ -171,3 +171,63 @@ def test_python_dash_m() -> None:
     )
     assert proc.returncode == 0
     assert fesd.__version__ in proc.stdout
+
+
+# -- fesd ocp ---------------------------------------------------------------------
+# A coarse re-simulation (--refine 5) and few elements keep these fast; the
+# printed numbers are checked only where they are robust.
+
+
+def test_ocp_sliding_mode_compares_methods_and_plots(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    path = tmp_path / "sliding_mode.png"
+    assert main(["ocp", "sliding-mode", "--refine", "5", "--plot", str(path)]) == 0
+    out = capsys.readouterr().out
+    for text in ("FESD ", "time stepping ", "terminal error", "switch times", "30 steps"):
+        assert text in out
+    assert "6 control intervals x 2 elements, radau_iia n_s = 3" in out
+    rows = [line.split() for line in out.splitlines() if line.strip().startswith(("FESD", "time"))]
+    fesd_row = next(r for r in rows if r[0] == "FESD" and r[1] == "success")
+    ts_row = next(r for r in rows if r[:3] == ["time", "stepping", "success"])
+    # Re-simulated, the FESD controls hit the target far better than time stepping's.
+    assert float(fesd_row[3]) < 1e-4 < float(ts_row[4])
+    data = path.read_bytes()
+    assert data.startswith(PNG_MAGIC) and len(data) > 1000
+    assert str(path) in out
+
+
+def test_ocp_stewart_anitescu(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["ocp", "stewart-anitescu", "--n-elements", "6"]) == 0
+    out = capsys.readouterr().out
+    assert "x0* = -1.42757223208" in out
+    for name in ("FESD", "time stepping", "smoothing"):
+        assert name in out
+    assert "FESD:          7/7 reach x0*" in out
+
+
+@pytest.mark.parametrize(
+    ("args", "name"),
+    [
+        (["sliding-mode", "--n-intervals", "0"], "n_intervals"),
+        (["stewart-anitescu", "--n-intervals", "0"], "n_intervals"),
+        (["sliding-mode", "--n-elements", "0"], "n_elements"),
+        (["sliding-mode", "--scheme", "nope"], "scheme"),
+        (["sliding-mode", "--refine", "0"], "--refine"),
+        (["stewart-anitescu", "--refine", "5"], "--refine"),
+        (["sliding-mode", "--plot", "out.pdf"], "--plot"),
+    ],
+)
+def test_ocp_invalid_values_return_2(
+    args: list[str], name: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    assert main(["ocp", *args]) == 2
+    captured = capsys.readouterr()
+    assert captured.err.startswith("error: ")
+    assert name in captured.err
+    assert captured.out == ""  # rejected before any computation
+
+
+def test_ocp_unknown_problem_is_usage_error(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["ocp", "no-such-problem"]) == 2
+    assert "invalid choice" in capsys.readouterr().err

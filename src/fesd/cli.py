@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from fesd import __version__
+from fesd import __version__, ocp_examples
 from fesd.discretization.options import (
     CROSS_COMP_MODES,
     STEP_EQUILIBRATION_MODES,
@@ -163,13 +163,18 @@ def accuracy_rows(result: SimResult, bench: Benchmark, t_final: float) -> list[t
     return rows
 
 
+def _check_plot_path(path: Path | None) -> None:
+    """Reject a ``--plot`` target before any computation (ValueError: exit code 2)."""
+    if path is not None:
+        if path.suffix.lower() != ".png":
+            raise ValueError(f"--plot: expected a file name ending in .png, got '{path}'")
+        if not path.parent.is_dir():
+            raise ValueError(f"--plot: directory '{path.parent}' does not exist")
+
+
 def _run_simulate(args: argparse.Namespace) -> int:
     cfg = _simulate_settings(args)
-    if args.plot is not None:
-        if args.plot.suffix.lower() != ".png":
-            raise ValueError(f"--plot: expected a file name ending in .png, got '{args.plot}'")
-        if not args.plot.parent.is_dir():
-            raise ValueError(f"--plot: directory '{args.plot.parent}' does not exist")
+    _check_plot_path(args.plot)
     factory = SYSTEMS[args.system]
     bench = factory() if args.t_final is None else factory(t_final=args.t_final)
     disc = DiscretizationOptions(
@@ -231,6 +236,174 @@ def _run_simulate(args: argparse.Namespace) -> int:
     return 0
 
 
+# -- fesd ocp -------------------------------------------------------------------
+
+#: Built-in optimal control problems: name -> (one-line description, default discretisation).
+OCP_PROBLEMS: dict[str, tuple[str, dict[str, object]]] = {
+    "sliding-mode": (
+        "FESD vs standard time stepping on the sliding-mode OCP, controls re-simulated",
+        ocp_examples.SLIDING_MODE_DEFAULTS,
+    ),
+    "stewart-anitescu": (
+        "FESD, time stepping and smoothing on the Stewart-Anitescu OCP from 7 initial guesses",
+        ocp_examples.STEWART_ANITESCU_DEFAULTS,
+    ),
+}
+
+_OCP_OPTIONS = ("n_intervals", "n_elements", "n_stages", "scheme")
+
+
+def _add_ocp_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "problem",
+        choices=list(OCP_PROBLEMS),
+        help="; ".join(f"{name}: {desc}" for name, (desc, _) in OCP_PROBLEMS.items()),
+    )
+    parser.add_argument(
+        "--plot", metavar="FILE.png", type=Path, help="save a plot of the FESD solution as PNG"
+    )
+    g = parser.add_argument_group("discretization (the same for every method)")
+    sm, sa = (OCP_PROBLEMS[k][1] for k in ("sliding-mode", "stewart-anitescu"))
+    g.add_argument(
+        "--n-intervals",
+        metavar="N",
+        type=int,
+        help=f"control intervals (default: {sm['n_intervals']}; stewart-anitescu: "
+        f"{sa['n_intervals']})",
+    )
+    g.add_argument(
+        "--n-elements",
+        metavar="N",
+        type=int,
+        help=f"finite elements per control interval (default: {sm['n_elements']}; "
+        f"stewart-anitescu: {sa['n_elements']})",
+    )
+    g.add_argument(
+        "--n-stages",
+        metavar="N",
+        type=int,
+        help=f"RK stages (default: {sm['n_stages']}; stewart-anitescu: {sa['n_stages']})",
+    )
+    g.add_argument(
+        "--scheme",
+        metavar="S",
+        help=f"Runge-Kutta scheme, one of {', '.join(SCHEMES)} (default: {sm['scheme']}; "
+        f"stewart-anitescu: {sa['scheme']})",
+    )
+    r = parser.add_argument_group("re-simulation (sliding-mode)")
+    r.add_argument(
+        "--refine",
+        metavar="N",
+        type=int,
+        help="fine-grid simulation steps per control interval for the terminal error (default: 40)",
+    )
+
+
+def _grid(cfg: dict[str, object]) -> str:
+    n, ne = cfg["n_intervals"], cfg["n_elements"]
+    return (
+        f"{n} control interval{'s' if n != 1 else ''} x {ne} element{'s' if ne != 1 else ''}, "
+        f"{cfg['scheme']} n_s = {cfg['n_stages']}"
+    )
+
+
+def _report_failures(rows: list[dict]) -> int:
+    failed = [r for r in rows if r["status"] != "success"]
+    for r in failed:
+        name = ocp_examples.METHOD_NAMES.get(r["method"], r["method"])
+        where = f" (x0 guess {r['guess']:g})" if "guess" in r else ""
+        print(f"{name}{where} failed: {r['message']}", file=sys.stderr)
+    return 1 if failed else 0
+
+
+def _plot_fesd(result, path: Path, title: str, **labels) -> int:
+    from fesd.plot import plot_ocp
+
+    try:
+        plot_ocp(result, path=path, title=title, **labels)
+    except OSError as err:
+        print(f"error: cannot write {path}: {err}", file=sys.stderr)
+        return 1
+    print(f"\nplot written to {path}")
+    return 0
+
+
+def _run_sliding_mode(options: dict[str, object], cfg: dict[str, object], plot: Path | None) -> int:
+    ex = ocp_examples
+    ocp_options = {k: v for k, v in options.items() if k != "refine"}
+    ex.sliding_mode_ocp(**ocp_options)  # invalid options: ValueError before any output
+    problem = [
+        ("minimize", "int_0^4 u'u + v'v dt"),
+        ("dynamics", "qdot = -sign(c(q)) + v, vdot = u,  x = (q, v) in R^4, u in R^2"),
+        ("switching", "c(q) = (q1 + 0.15 q2^2, 0.05 q1^3 + q2)"),
+        ("constraints", "x(0) = (2pi/3, pi/3, 0, 0), q(4) = (-pi/6, -pi/4),"),
+        ("", "|v| <= 2, |u| <= 10"),
+        ("grid", _grid(cfg) + ", both methods"),
+    ]
+    print(_table("sliding-mode OCP", problem))
+    print()
+    print("FESD vs standard time stepping on the same grid")
+    rows = ex.compare_sliding_mode(**options)
+    print(ex.format_table(rows))
+    code = _report_failures(rows)
+    fesd_result = next(r["result"] for r in rows if r["method"] == "fesd")
+    if plot is not None and fesd_result.success:
+        title = (
+            f"sliding-mode OCP, FESD: {cfg['n_intervals']} intervals \u00d7 "
+            f"{cfg['n_elements']} elements, {cfg['scheme']} $n_s$ = {cfg['n_stages']}"
+        )
+        labels = {
+            "state_labels": ["$q_1$", "$q_2$", "$v_1$", "$v_2$"],
+            "control_labels": ["$u_1$", "$u_2$"],
+        }
+        code = max(code, _plot_fesd(fesd_result, plot, title, **labels))
+    return code
+
+
+def _run_stewart_anitescu(
+    options: dict[str, object], cfg: dict[str, object], plot: Path | None
+) -> int:
+    ex = ocp_examples
+    ex.stewart_anitescu_ocp(**options)  # invalid options: ValueError before any output
+    problem = [
+        ("minimize", "int_0^2 x^2 dt + (x(2) - 5/3)^2"),
+        ("dynamics", "xdot = 2 - sign(x), -6 <= x(0) <= 0 free"),
+        ("optimum", f"x0* = {_fmt(ex.X0_STAR)}, V* = {_fmt(ex.V_STAR)}  (exact)"),
+        ("grid", _grid(cfg) + ", all methods"),
+        ("initial guess", "x(t) = x0 guess (constant)"),
+    ]
+    print(_table("Stewart-Anitescu OCP", problem))
+    print()
+    rows = ex.compare_stewart_anitescu(**options)
+    print(ex.format_guess_table(rows))
+    print()
+    print(ex.format_verdicts(rows))
+    code = _report_failures(rows)
+    first = next(r for r in rows if r["method"] == "fesd")
+    if plot is not None and first["result"].success:
+        title = (
+            f"Stewart-Anitescu OCP, FESD from x0 = {first['guess']:g}\n"
+            f"{cfg['n_elements']} elements, {cfg['scheme']} $n_s$ = {cfg['n_stages']}"
+        )
+        code = max(code, _plot_fesd(first["result"], plot, title))
+    return code
+
+
+def _run_ocp(args: argparse.Namespace) -> int:
+    _check_plot_path(args.plot)
+    options = {k: getattr(args, k) for k in _OCP_OPTIONS if getattr(args, k) is not None}
+    cfg = {**OCP_PROBLEMS[args.problem][1], **options}
+    if args.problem == "sliding-mode":
+        if args.refine is not None:
+            if args.refine < 1:
+                raise ValueError(f"--refine: expected an integer >= 1, got {args.refine}")
+            options["refine"] = args.refine
+        return _run_sliding_mode(options, cfg, args.plot)
+    if args.refine is not None:
+        raise ValueError("--refine: only used by sliding-mode")
+    return _run_stewart_anitescu(options, cfg, args.plot)
+
+
 # -- registry and entry point -------------------------------------------------
 
 #: All subcommands, by name. Add a command by adding an entry.
@@ -239,6 +412,11 @@ SUBCOMMANDS: dict[str, Subcommand] = {
         help="simulate a built-in system and compare with its exact solution",
         add_arguments=_add_simulate_arguments,
         run=_run_simulate,
+    ),
+    "ocp": Subcommand(
+        help="solve a built-in optimal control problem with FESD and standard time stepping",
+        add_arguments=_add_ocp_arguments,
+        run=_run_ocp,
     ),
 }
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import casadi as ca
 import numpy as np
+import scipy.sparse as sp
 
 __all__ = ["NumericFunction"]
 
@@ -18,20 +19,29 @@ __all__ = ["NumericFunction"]
 class NumericFunction:
     """Evaluate ``fn`` with NumPy arguments; results are dense NumPy arrays.
 
-    Outputs are densified at construction; matrices come back with their
+    Outputs listed in ``sparse`` come back as ``scipy.sparse.csc_matrix``;
+    the others are densified at construction: matrices come back with their
     CasADi shape, column vectors flat (unless ``keep_shape``: then every
     output keeps its 2-D shape, so an ``(n, 1)`` matrix stays one).
     Returned arrays are fresh copies unless ``copy=False`` is passed to
     `__call__` (then they are overwritten by the next call).
     """
 
-    def __init__(self, fn: ca.Function, *, keep_shape: bool = False) -> None:
+    def __init__(
+        self, fn: ca.Function, *, keep_shape: bool = False, sparse: tuple[int, ...] = ()
+    ) -> None:
         self._keep_shape = keep_shape
+        self._sparse = set(sparse)
         sx_in = [ca.SX.sym(f"in{i}", fn.sparsity_in(i)) for i in range(fn.n_in())]
-        dense_out = (
-            [ca.densify(o) for o in fn(*sx_in)] if fn.n_out() > 1 else [ca.densify(fn(*sx_in))]
-        )
-        self._fn = ca.Function(fn.name() + "_dense", sx_in, dense_out)
+        raw = fn(*sx_in)
+        raw = list(raw) if isinstance(raw, (list, tuple)) else [raw]
+        outs = [o if i in self._sparse else ca.densify(o) for i, o in enumerate(raw)]
+        self._fn = ca.Function(fn.name() + "_dense", sx_in, outs)
+        # CCS pattern (row indices, column pointers) of the sparse outputs.
+        self._patterns = {}
+        for i in self._sparse:
+            colind, row = self._fn.sparsity_out(i).get_ccs()
+            self._patterns[i] = (np.asarray(row), np.asarray(colind))
         self._buffer, self._eval = self._fn.buffer()
         self._inputs = [np.zeros(self._fn.nnz_in(i)) for i in range(self._fn.n_in())]
         self._outputs = [np.zeros(self._fn.nnz_out(i)) for i in range(self._fn.n_out())]
@@ -46,7 +56,11 @@ class NumericFunction:
             buf[:] = np.ravel(value)
         self._eval()
         out = []
-        for arr, (rows, cols) in zip(self._outputs, self._shapes, strict=True):
+        for i, (arr, (rows, cols)) in enumerate(zip(self._outputs, self._shapes, strict=True)):
+            if i in self._sparse:
+                indices, indptr = self._patterns[i]
+                out.append(sp.csc_matrix((arr.copy(), indices, indptr), shape=(rows, cols)))
+                continue
             value = arr.copy() if copy else arr
             flat = cols == 1 and not self._keep_shape
             out.append(value if flat else value.reshape((rows, cols), order="F"))

@@ -19,9 +19,9 @@ import numpy as np
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 
-from fesd.results import SimResult
+from fesd.results import OcpResult, SimResult
 
-__all__ = ["plot_simulation"]
+__all__ = ["plot_ocp", "plot_simulation"]
 
 #: Resolution of saved PNG files.
 DPI = 120
@@ -182,5 +182,149 @@ def plot_simulation(
                 framealpha=0.85,
                 title="max over stages" if ax is ax_th else None,
                 title_fontsize="small",
+            )
+    return _finish(fig, path, title)
+
+
+def _labels(given: Sequence[str] | None, n: int, symbol: str, name: str) -> list[str]:
+    if given is None:
+        return [f"${symbol}_{{{i + 1}}}$" for i in range(n)] if n > 1 else [f"${symbol}$"]
+    labels = [str(s) for s in given]
+    if len(labels) != n:
+        raise ValueError(f"{name}: expected {n} labels, got {len(labels)}")
+    return labels
+
+
+def _state_curves(result: OcpResult) -> tuple[np.ndarray, np.ndarray, list[int]]:
+    """Times and states through element boundaries and interior stage points.
+
+    Returns ``(t, x, boundary_indices)``: the boundaries are where markers go.
+    """
+    t = np.asarray(result.t, dtype=float)
+    x = np.asarray(result.x, dtype=float).reshape(len(t), -1)
+    ts = np.asarray(result.t_stages, dtype=float).reshape(len(t) - 1, -1)
+    xs = np.asarray(result.x_stages, dtype=float).reshape(len(t) - 1, ts.shape[1], -1)
+    tt, xx, marks = [], [], []
+    for n in range(len(t) - 1):
+        marks.append(len(tt))
+        tt.append(t[n]), xx.append(x[n])
+        for j in range(ts.shape[1]):
+            # Stage points strictly inside the element (not c = 0 or c = 1).
+            if t[n] < ts[n, j] < t[n + 1] and not np.isclose(ts[n, j], t[n + 1]):
+                tt.append(ts[n, j]), xx.append(xs[n, j])
+    marks.append(len(tt))
+    tt.append(t[-1]), xx.append(x[-1])
+    return np.array(tt), np.array(xx).reshape(len(tt), -1), marks
+
+
+def plot_ocp(
+    result: OcpResult,
+    *,
+    path: str | PathLike | None = None,
+    title: str | None = None,
+    control_labels: Sequence[str] | None = None,
+    state_labels: Sequence[str] | None = None,
+) -> Figure:
+    """Plot states, controls and step sizes of an optimal control solution.
+
+    Stacked axes over time: the states (markers at the element boundaries,
+    lines through the RK stage points), the piecewise-constant controls
+    (stairs over the control intervals; this axis is left out when the
+    problem has no controls) and the length of every finite element
+    (stairs). The switch times are dashed vertical lines on all axes.
+
+    Parameters
+    ----------
+    result : OcpResult
+        Output of `fesd.Ocp.solve`.
+    path : str or path-like, optional
+        Save the figure there as PNG (dpi 120). The figure is then built
+        with an Agg canvas and not registered with pyplot.
+    title : str, optional
+        Figure title.
+    control_labels, state_labels : sequence of str, optional
+        Legend labels (matplotlib mathtext allowed); default ``$u_{i}$``
+        and ``$x_{i}$``.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        With axes states, controls, step sizes (states, step sizes without
+        controls).
+
+    Examples
+    --------
+    >>> from fesd.ocp_examples import sliding_mode_ocp
+    >>> res = sliding_mode_ocp().solve()  # doctest: +SKIP
+    >>> fig = plot_ocp(res, path="ocp.png")  # doctest: +SKIP
+    """
+    t = np.asarray(result.t, dtype=float)
+    x = np.asarray(result.x, dtype=float).reshape(len(t), -1)
+    h = np.asarray(result.h, dtype=float)
+    u = np.asarray(result.u, dtype=float)
+    u = u.reshape(len(u), -1) if u.size else np.zeros((0, 0))
+    t_u = np.asarray(result.t_controls, dtype=float)
+    n_x, n_u = x.shape[1], u.shape[1]
+    x_names = _labels(state_labels, n_x, "x", "state_labels")
+    u_names = _labels(control_labels, n_u, "u", "control_labels")
+
+    n_axes = 3 if n_u else 2
+    fig, axes = _new_figure(n_axes, managed=path is None, height=2.1)
+    ax_x, ax_h = axes[0], axes[-1]
+
+    # States: lines through boundary and stage points, markers at boundaries.
+    if len(t) > 1:
+        tt, xx, marks = _state_curves(result)
+    else:
+        tt, xx, marks = t, x, list(range(len(t)))
+    for i in range(n_x):
+        ax_x.plot(
+            tt,
+            xx[:, i],
+            color=f"C{i % 10}",
+            lw=1.2,
+            marker="o",
+            ms=2.5,
+            markevery=marks,
+            label=x_names[i],
+        )
+    ax_x.set_ylabel("state")
+
+    # Controls: one stair per control interval.
+    if n_u:
+        ax_u = axes[1]
+        for j in range(n_u):
+            ax_u.stairs(
+                u[:, j],
+                t_u,
+                color=f"C{(n_x + j) % 10}",
+                lw=1.4,
+                baseline=None,
+                label=u_names[j],
+            )
+        ax_u.set_ylabel("control")
+
+    # Step sizes: one stair per element, a dot at its midpoint (collapsed
+    # elements of length ~0 stay visible).
+    if h.size:
+        ax_h.stairs(h, t, color="0.15", lw=1.2, label="$h_n$", baseline=None)
+        ax_h.plot(0.5 * (t[:-1] + t[1:]), h, "o", color="0.15", ms=2.5)
+        lo, hi = h.min(), h.max()
+        pad = max(0.1 * (hi - lo), 0.05 * hi)
+        ax_h.set_ylim(max(lo - pad, 0.0), hi + pad)
+    ax_h.set_ylabel(_time_label("h", "step size", None))
+    ax_h.set_xlabel(_time_label("t", "time", None))
+    t_end = float(result.t_final) if np.isfinite(result.t_final) else float(t[-1])
+    ax_h.set_xlim(t[0], t_end if t_end > t[0] else t[0] + 1.0)
+
+    _mark_switches(axes, result.switch_times)
+    for ax in axes:
+        ax.grid(True, lw=0.4, alpha=0.5)
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(
+                loc="center left",
+                bbox_to_anchor=(1.01, 0.5),
+                fontsize="small",
+                framealpha=0.85,
             )
     return _finish(fig, path, title)

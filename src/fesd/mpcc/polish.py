@@ -12,10 +12,13 @@ free sides of all pairs nonnegative.
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
 
 from fesd.mpcc.problem import Mpcc
 from fesd.numeric import NumericFunction
@@ -168,7 +171,8 @@ class BranchNewton:
         g_ineq = mpcc.g[ineq.tolist()] if ineq.size else ca.SX(0, 1)
         # One evaluation gives the Newton system and everything acceptance checks.
         self._evaluate = NumericFunction(
-            ca.Function("branch", [mpcc.w, mpcc.p, mask], [r, J, g_ineq, mpcc.G, mpcc.H])
+            ca.Function("branch", [mpcc.w, mpcc.p, mask], [r, J, g_ineq, mpcc.G, mpcc.H]),
+            sparse=(1,),
         )
         self._pairs = NumericFunction(ca.Function("pairs", [mpcc.w, mpcc.p], [mpcc.G, mpcc.H]))
         self._free_default = mpcc.lbw < mpcc.ubw
@@ -268,16 +272,28 @@ class BranchNewton:
         return float(max((np.max(v, initial=0.0) for v in parts), default=0.0))
 
 
-def _newton_step(J: np.ndarray, r: np.ndarray) -> np.ndarray | None:
-    """Solve ``J d = -r`` (least squares if not square); ``None`` if it breaks down."""
+def _newton_step(J: sp.csc_matrix, r: np.ndarray) -> np.ndarray | None:
+    """Solve ``J d = -r`` (Gauss–Newton if not square); ``None`` if it breaks down.
+
+    Sparse direct solves: the systems are sparse, and dense LAPACK calls on
+    small matrices are dominated by BLAS threading overhead.
+    """
+    J = sp.csr_matrix(J)
+    J.eliminate_zeros()
     # Rows of the inactive side of each pair are identically zero: drop them.
-    rows = np.flatnonzero(np.any(J != 0.0, axis=1) | (r != 0.0))
+    rows = np.flatnonzero((np.diff(J.indptr) > 0) | (r != 0.0))
     J, r = J[rows], r[rows]
-    if J.shape[0] == J.shape[1]:
-        try:
-            step = np.linalg.solve(J, -r)
-        except np.linalg.LinAlgError:
-            step, *_ = np.linalg.lstsq(J, -r, rcond=None)
-    else:
-        step, *_ = np.linalg.lstsq(J, -r, rcond=None)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", spla.MatrixRankWarning)
+        if J.shape[0] == J.shape[1]:
+            try:
+                step = spla.spsolve(J.tocsc(), -r)
+            except RuntimeError:  # SuperLU: exactly singular
+                step = np.full(J.shape[1], np.nan)
+            if np.all(np.isfinite(step)):
+                return step
+        # Redundant rows (consistent, e.g. boundary conditions implied twice) or
+        # free directions: the minimum-norm least-squares step, which LSQR
+        # reaches from zero.
+        step = spla.lsqr(J, -r, atol=1e-15, btol=1e-15, iter_lim=20 * J.shape[1])[0]
     return step if np.all(np.isfinite(step)) else None

@@ -1,0 +1,47 @@
+"""Sliding-mode OCP: FESD vs standard time stepping on the same grid.
+
+    minimize    int_0^4 u'u + v'v dt
+    subject to  qdot = -sign(c(q)) + v,  vdot = u,   x = (q, v) in R^4
+                c(q) = (q1 + 0.15 q2^2, 0.05 q1^3 + q2)
+                x(0) = (2pi/3, pi/3, 0, 0),  q(4) = (-pi/6, -pi/4)
+                -2 <= v <= 2,  -10 <= u <= 10
+
+The optimal trajectory reaches sliding modes on the switching surfaces
+c1 = 0 and c2 = 0 and leaves them again. Both methods use 6 control intervals with 2 finite
+elements each (Radau IIA, n_s = 3). Their optimal controls are then applied
+to an accurate fine-grid simulation: the terminal error there shows how well
+each solution really steers the nonsmooth system to the target.
+
+Run:  python examples/sliding_mode_ocp.py [--plot sliding_mode_ocp.png]
+"""
+
+import argparse
+
+from fesd.ocp_examples import compare_sliding_mode, format_table
+from fesd.plot import plot_ocp
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--plot", default="sliding_mode_ocp.png", help="PNG of the FESD solution")
+    args = parser.parse_args()
+
+    print("Sliding-mode OCP: FESD vs standard time stepping on the same grid\n")
+    rows = compare_sliding_mode(
+        ("fesd", "time_stepping"), n_intervals=6, n_elements=2, scheme="radau_iia", n_stages=3
+    )
+    print(format_table(rows))
+
+    fesd = next(r["result"] for r in rows if r["method"] == "fesd")
+    plot_ocp(
+        fesd,
+        path=args.plot,
+        title="sliding-mode OCP, FESD: 6 intervals \u00d7 2 elements, radau_iia $n_s$ = 3",
+        state_labels=["$q_1$", "$q_2$", "$v_1$", "$v_2$"],
+        control_labels=["$u_1$", "$u_2$"],
+    )
+    print(f"\nplot written to {args.plot}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,419 @@
+"""Two optimal control problems of the FESD paper, ready to solve and compare.
+
+* **Stewart–Anitescu** [FESD §6.1]: ``xdot = 2 - sign(x)`` on ``[0, 2]``,
+  minimise ``int_0^2 x^2 dt + (x(2) - 5/3)^2`` over the initial state
+  ``-6 <= x(0) <= 0``. Its exact optimum is known in closed form, so the
+  point each method converges to can be judged exactly.
+  `compare_stewart_anitescu` solves it from several initial guesses.
+* **Sliding-mode OCP** (the FESD lecture's example): ``x = (q, v)``,
+  ``qdot = -sign(c(q)) + v``, ``vdot = u`` with two switching functions; the
+  optimal trajectory reaches and leaves sliding modes. `compare_sliding_mode`
+  solves it with FESD and standard time stepping on the same grid and
+  applies both optimal controls to an accurate fine-grid simulation
+  (`resimulate`).
+
+Only the public API of fesd is used; the command line (``fesd ocp ...``),
+the examples and the tests share these functions.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import casadi as ca
+import numpy as np
+
+from fesd.model import FilippovModel
+from fesd.ocp import METHODS, Ocp
+from fesd.results import OcpResult, SimResult
+from fesd.simulate import simulate
+
+__all__ = [
+    "METHOD_NAMES",
+    "Q_TARGET",
+    "RESIMULATION_DEFAULTS",
+    "SA_GUESSES",
+    "SA_T_FINAL",
+    "SA_X_TARGET",
+    "SLIDING_MODE_DEFAULTS",
+    "STEWART_ANITESCU_DEFAULTS",
+    "T_FINAL",
+    "V_STAR",
+    "X0",
+    "X0_STAR",
+    "compare_sliding_mode",
+    "compare_stewart_anitescu",
+    "format_guess_table",
+    "format_table",
+    "format_verdicts",
+    "resimulate",
+    "sliding_mode_model",
+    "sliding_mode_ocp",
+    "stewart_anitescu_model",
+    "stewart_anitescu_ocp",
+    "stewart_anitescu_value",
+    "terminal_error",
+]
+
+#: Display names of the transcription methods.
+METHOD_NAMES = {"fesd": "FESD", "time_stepping": "time stepping", "smoothing": "smoothing"}
+
+# -- Stewart–Anitescu ----------------------------------------------------------
+
+#: Horizon and terminal target of the Stewart–Anitescu problem.
+SA_T_FINAL = 2.0
+SA_X_TARGET = 5.0 / 3.0
+#: Its exact optimal initial state and optimal value.
+X0_STAR = (9.0 - math.sqrt(417.0)) / 8.0
+V_STAR = 1385.0 / 288.0 - 139.0 * math.sqrt(417.0) / 864.0
+#: The initial guesses (constant state trajectories) of the comparison.
+SA_GUESSES = tuple(float(g) for g in np.linspace(-2.0, -0.8, 7))
+
+#: A method "finds" the optimum when it ends this close to ``X0_STAR``.
+SA_FOUND_TOL = 1e-6
+
+#: Default discretisation of the Stewart–Anitescu problem.
+STEWART_ANITESCU_DEFAULTS = {
+    "n_intervals": 1,
+    "scheme": "gauss_legendre",
+    "n_stages": 2,
+    "n_elements": 25,
+}
+
+
+def stewart_anitescu_model() -> FilippovModel:
+    """``xdot = 2 - sign(x)``: field 1 for ``x > 0``, field 3 for ``x < 0``."""
+    x = ca.SX.sym("x")
+    return FilippovModel(x, c=x, fields=[1.0, 3.0], name="stewart_anitescu")
+
+
+def stewart_anitescu_value(x0: float) -> float:
+    """The exact cost of starting at ``x0`` in ``[-6, 0)``.
+
+    The trajectory rises with slope 3 until it crosses ``x = 0`` at
+    ``t = -x0/3``, then with slope 1 up to ``x(2) = 2 + x0/3``.
+    """
+    if not -6.0 <= x0 < 0.0:
+        raise ValueError(f"x0: expected a value in [-6, 0), got {x0!r}")
+    return -(x0**3) / 9.0 + (2.0 + x0 / 3.0) ** 3 / 3.0 + (1.0 + x0) ** 2 / 9.0
+
+
+def stewart_anitescu_ocp(method: str = "fesd", **options) -> Ocp:
+    """The Stewart–Anitescu OCP with the initial state free in ``[-6, 0]``.
+
+    Parameters
+    ----------
+    method : str
+        One of `fesd.ocp.METHODS`.
+    **options
+        ``n_intervals`` (default 1) and any `Ocp` option; defaults
+        ``scheme="gauss_legendre"``, ``n_stages=2``, ``n_elements=25``.
+    """
+    opts = {**STEWART_ANITESCU_DEFAULTS, **options}
+    n_intervals = opts.pop("n_intervals")
+    model = stewart_anitescu_model()
+    x = model.x
+    ocp = Ocp(model, t_final=SA_T_FINAL, n_intervals=n_intervals, method=method, **opts)
+    ocp.minimize(ocp.integral(x**2) + ocp.at_tf((x - SA_X_TARGET) ** 2))
+    ocp.subject_to(ocp.bounded(-6.0, ocp.at_t0(x), 0.0))
+    return ocp
+
+
+def compare_stewart_anitescu(
+    methods: Sequence[str] = METHODS, guesses: Sequence[float] = SA_GUESSES, **options
+) -> list[dict]:
+    """Solve the Stewart–Anitescu OCP with every method from every initial guess.
+
+    Each guess is a constant state trajectory ``x(t) = guess``. Returns one
+    row per (method, guess): ``method, guess, x0, x0_error, cost,
+    cost_error, status, message, nlp_solves, solve_time, result``.
+    """
+    rows = []
+    for method in methods:
+        ocp = stewart_anitescu_ocp(method, **options)  # built once per method
+        for guess in guesses:
+            res = ocp.solve(x_guess=[float(guess)])
+            x0 = float(res.x0[0])
+            rows.append(
+                {
+                    "method": method,
+                    "guess": float(guess),
+                    "x0": x0,
+                    "x0_error": abs(x0 - X0_STAR),
+                    "cost": res.cost,
+                    "cost_error": abs(res.cost - V_STAR),
+                    "status": res.status,
+                    "message": res.message,
+                    "nlp_solves": res.nlp_solves,
+                    "solve_time": res.solve_time,
+                    "result": res,
+                }
+            )
+    return rows
+
+
+def format_guess_table(rows: Sequence[dict]) -> str:
+    """The rows of `compare_stewart_anitescu` as a table, one block per method."""
+    head = (
+        f"{'method':<15}{'x0 guess':>9}  {'x0 found':>15}  {'|x0 - x0*|':>10}  "
+        f"{'cost V':>15}  {'|V - V*|':>9}  status"
+    )
+    lines = [head, "-" * len(head)]
+    previous = None
+    for r in rows:
+        if previous is not None and r["method"] != previous:
+            lines.append("")
+        name = METHOD_NAMES.get(r["method"], r["method"]) if r["method"] != previous else ""
+        previous = r["method"]
+        lines.append(
+            f"{name:<15}{r['guess']:>9.2f}  {r['x0']:>15.11f}  {r['x0_error']:>10.1e}  "
+            f"{r['cost']:>15.11f}  {r['cost_error']:>9.1e}  {r['status']}"
+        )
+    return "\n".join(lines)
+
+
+def _distinct(values: Sequence[float], tol: float = 1e-6) -> list[float]:
+    out: list[float] = []
+    for v in sorted(values):
+        if not out or v - out[-1] > tol:
+            out.append(v)
+    return out
+
+
+def format_verdicts(rows: Sequence[dict]) -> str:
+    """One line per method: how many guesses reach the optimum, where the others end."""
+    lines = []
+    for method in dict.fromkeys(r["method"] for r in rows):
+        mine = [r for r in rows if r["method"] == method]
+        ok = [r for r in mine if r["status"] == "success"]
+        found = [r for r in ok if r["x0_error"] <= SA_FOUND_TOL]
+        wrong = [r for r in ok if r["x0_error"] > SA_FOUND_TOL]
+        text = f"{len(found)}/{len(mine)} reach x0*"
+        if found:
+            text += f" (|x0 - x0*| <= {max(r['x0_error'] for r in found):.1e})"
+        if wrong:
+            points = _distinct([r["x0"] for r in wrong])
+            shown = ", ".join(f"{p:.4f}" for p in points[:4]) + (", ..." if len(points) > 4 else "")
+            noun = "point" if len(points) == 1 else "points"
+            text += (
+                f"; {len(wrong)} stop at spurious {noun} x0 = {shown}"
+                f" (|x0 - x0*| >= {min(r['x0_error'] for r in wrong):.1e})"
+            )
+        if len(ok) < len(mine):
+            text += f"; {len(mine) - len(ok)} failed"
+        lines.append(f"{METHOD_NAMES.get(method, method) + ':':<15}{text}")
+    return "\n".join(lines)
+
+
+# -- sliding-mode OCP ------------------------------------------------------------
+
+#: Initial state ``(q1, q2, v1, v2)``, terminal position and horizon.
+X0 = np.array([2.0 * math.pi / 3.0, math.pi / 3.0, 0.0, 0.0])
+Q_TARGET = np.array([-math.pi / 6.0, -math.pi / 4.0])
+T_FINAL = 4.0
+
+#: Default discretisation of the sliding-mode OCP.
+SLIDING_MODE_DEFAULTS = {"n_intervals": 6, "scheme": "radau_iia", "n_stages": 3, "n_elements": 2}
+#: Default discretisation of `resimulate` (per step).
+RESIMULATION_DEFAULTS = {"scheme": "radau_iia", "n_stages": 4, "n_elements": 2}
+
+
+def sliding_mode_model() -> FilippovModel:
+    """``qdot = -sign(c(q)) + v``, ``vdot = u``, with ``c(q) = (q1 + 0.15 q2^2, 0.05 q1^3 + q2)``.
+
+    A sum of two Filippov subsystems, one per switching function, plus the
+    smooth part ``(v, u)``.
+    """
+    x = ca.SX.sym("x", 4)
+    u = ca.SX.sym("u", 2)
+    q1, q2, v = x[0], x[1], x[2:]
+    c1 = q1 + 0.15 * q2**2
+    c2 = 0.05 * q1**3 + q2
+    e1, e2 = ca.DM([1, 0, 0, 0]), ca.DM([0, 1, 0, 0])
+    return FilippovModel(
+        x,
+        u=u,
+        subsystems=[(c1, [-e1, e1]), (c2, [-e2, e2])],
+        f0=ca.vertcat(v, u),
+        name="sliding_mode",
+    )
+
+
+def sliding_mode_ocp(method: str = "fesd", **options) -> Ocp:
+    """``min int_0^4 u'u + v'v dt`` from `X0` to ``q(4) = Q_TARGET``, ``|v| <= 2``, ``|u| <= 10``.
+
+    Parameters
+    ----------
+    method : str
+        One of `fesd.ocp.METHODS`.
+    **options
+        ``n_intervals`` and any `Ocp` option; defaults ``n_intervals=6``,
+        ``scheme="radau_iia"``, ``n_stages=3``, ``n_elements=2``.
+    """
+    opts = {**SLIDING_MODE_DEFAULTS, **options}
+    n_intervals = opts.pop("n_intervals")
+    model = sliding_mode_model()
+    x, u = model.x, model.u
+    q, v = x[:2], x[2:]
+    ocp = Ocp(model, t_final=T_FINAL, n_intervals=n_intervals, method=method, **opts)
+    ocp.minimize(ocp.integral(ca.sumsqr(u) + ca.sumsqr(v)))
+    ocp.subject_to(ocp.at_t0(x) == X0)
+    ocp.subject_to(ocp.bounded(-2.0, v, 2.0))
+    ocp.subject_to(ocp.bounded(-10.0, u, 10.0))
+    ocp.subject_to(ocp.at_tf(q) == Q_TARGET)
+    return ocp
+
+
+def resimulate(
+    model: FilippovModel, x0, t_final: float, u, refine: int = 40, **sim_options
+) -> SimResult:
+    """Apply piecewise-constant controls to an accurate FESD simulation.
+
+    Parameters
+    ----------
+    model : FilippovModel
+    x0 : array_like, shape (n_x,)
+    t_final : float
+    u : array_like, shape (N, n_u)
+        One control per control interval (`OcpResult.u`).
+    refine : int
+        Integration steps per control interval: ``N * refine`` steps in all.
+    **sim_options
+        Options of `fesd.simulate`; defaults ``scheme="radau_iia"``,
+        ``n_stages=4``, ``n_elements=2``.
+    """
+    if isinstance(refine, bool) or not isinstance(refine, int) or refine < 1:
+        raise ValueError(f"refine: expected an integer >= 1, got {refine!r}")
+    u_arr = np.asarray(u, dtype=float)
+    if u_arr.ndim != 2 or u_arr.shape[1] != model.n_u:
+        raise ValueError(f"u: expected shape (N, {model.n_u}), got {u_arr.shape}")
+    n_steps = u_arr.shape[0] * refine
+    return simulate(
+        model,
+        x0,
+        t_final,
+        n_steps,
+        u=np.repeat(u_arr, refine, axis=0),
+        **{**RESIMULATION_DEFAULTS, **sim_options},
+    )
+
+
+def terminal_error(result: SimResult | OcpResult) -> float:
+    """``max |q(T) - Q_TARGET|`` of a sliding-mode trajectory."""
+    return float(np.max(np.abs(np.asarray(result.x_final)[:2] - Q_TARGET)))
+
+
+def compare_sliding_mode(
+    methods: Sequence[str] = ("fesd", "time_stepping"), refine: int = 40, **options
+) -> list[dict]:
+    """Solve the sliding-mode OCP with each method on the same grid and re-simulate.
+
+    Parameters
+    ----------
+    methods : sequence of str
+    refine : int
+        Re-simulation steps per control interval (see `resimulate`).
+    **options
+        Options of `sliding_mode_ocp` (``n_intervals``, ``n_elements``,
+        ``n_stages``, ``scheme``, ...).
+
+    Returns
+    -------
+    list of dict
+        One row per method: ``method, cost, terminal_error`` (of the
+        re-simulation; NaN if it failed), ``cpu_time`` (the OCP's
+        `OcpResult.solve_time`), ``switch_times``, ``status`` (``"failed"``
+        if the OCP or the re-simulation failed), ``message``,
+        ``nlp_solves``, ``polished``, ``result`` (the `OcpResult`),
+        ``simulation`` (the re-simulation's `SimResult`, or None) and
+        ``options`` (the effective discretisation).
+    """
+    effective = {**SLIDING_MODE_DEFAULTS, **options}
+    ocps = [sliding_mode_ocp(m, **options) for m in methods]  # invalid options fail here
+    rows = []
+    for method, ocp in zip(methods, ocps, strict=True):
+        res = ocp.solve()
+        sim = None
+        err = math.nan
+        status, message = res.status, res.message
+        if res.success:
+            sim = resimulate(ocp.model, X0, T_FINAL, res.u, refine)
+            if sim.success:
+                err = terminal_error(sim)
+            else:
+                status, message = "failed", f"re-simulation failed: {sim.message}"
+        rows.append(
+            {
+                "method": method,
+                "cost": res.cost,
+                "terminal_error": err,
+                "cpu_time": res.solve_time,
+                "switch_times": np.asarray(res.switch_times, dtype=float),
+                "status": status,
+                "message": message,
+                "nlp_solves": res.nlp_solves,
+                "polished": res.polished,
+                "result": res,
+                "simulation": sim,
+                "options": {**effective, "refine": refine},
+            }
+        )
+    return rows
+
+
+def format_table(rows: Sequence[dict]) -> str:
+    """The rows of `compare_sliding_mode` as a table, with a header explaining the columns."""
+    if not rows:
+        return "(no results)"
+    o = rows[0]["options"]
+    r = RESIMULATION_DEFAULTS
+    resim = (
+        f"FESD, {o['n_intervals'] * o['refine']} steps x {r['n_elements']} elements, "
+        f"{r['scheme']} n_s = {r['n_stages']}"
+    )
+    legend = [
+        ("cost", "objective of the discrete OCP solution"),
+        ("terminal error", "re-simulated: max |q(4) - q_target| when the optimal controls"),
+        ("", "are applied to an accurate fine-grid simulation"),
+        ("", f"({resim})"),
+        ("solve time", "wall clock of Ocp.solve (homotopy and branch NLP)"),
+        ("NLPs", "relaxed NLPs of the homotopy (+1: the final branch NLP)"),
+        ("switch times", "of the discrete solution: where its active set changes"),
+    ]
+    cols = ("method", "status", "cost", "terminal error", "solve time", "NLPs", "switch times")
+    cells = []
+    for row in rows:
+        err = row["terminal_error"]
+        cells.append(
+            (
+                METHOD_NAMES.get(row["method"], row["method"]),
+                row["status"],
+                f"{row['cost']:.8f}",
+                "-" if math.isnan(err) else f"{err:.2e}",
+                f"{row['cpu_time']:.2f} s",
+                f"{row['nlp_solves']}+1" if row["polished"] else str(row["nlp_solves"]),
+                " ".join(f"{t:.4f}" for t in row["switch_times"]) or "-",
+            )
+        )
+    widths = [max(len(c), *(len(cell[k]) for cell in cells)) for k, c in enumerate(cols)]
+    right = (False, False, True, True, True, True, False)
+
+    def line(values) -> str:
+        parts = [
+            v.rjust(w) if r else v.ljust(w) for v, w, r in zip(values, widths, right, strict=True)
+        ]
+        return "  " + "  ".join(parts).rstrip()
+
+    out = [f"  {k:<16}{v}" for k, v in legend]
+    out += ["", line(cols), line(["-" * w for w in widths])]
+    out += [line(cell) for cell in cells]
+    ok = {row["method"]: row["terminal_error"] for row in rows if row["status"] == "success"}
+    e_fesd, e_ts = ok.get("fesd", math.nan), ok.get("time_stepping", math.nan)
+    if e_fesd > 0 and e_ts > 0:
+        out += [
+            "",
+            f"  The FESD controls reach the target {e_ts / e_fesd:.1e} times more accurately "
+            "than the time-stepping ones.",
+        ]
+    return "\n".join(out)
