@@ -126,7 +126,10 @@ class StepProblem:
         relaxed = Mpcc(**b.mpcc_fields((MAIN,)), name=name)
         self.homotopy = HomotopySolver(relaxed, solver)
         self.newton = BranchNewton(
-            self.mpcc, tol=simulation.newton_tol, max_iter=simulation.newton_max_iter
+            self.mpcc,
+            tol=simulation.newton_tol,
+            comp_tol=solver.comp_tol,
+            max_iter=simulation.newton_max_iter,
         )
         iv = self.interval
         self._readout = NumericFunction(

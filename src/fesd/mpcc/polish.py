@@ -41,14 +41,16 @@ class BranchSolution:
 def separable_support(mpcc: Mpcc, side: ca.SX) -> list[list[int] | None]:
     """Per entry of ``side``: its variables if it is a positive combination of nonnegative ones.
 
-    Such an entry is zero exactly when each of those variables is; ``None``
-    marks entries without that structure.
+    Such an entry is zero exactly when each of those variables is; an entry
+    of data only (no decision variable) gets an empty list, as nothing can
+    make it zero; ``None`` marks entries without that structure.
     """
     n = int(side.numel())
     if n == 0:
         return []
     # Jointly in (w, p), so that coefficients depending on p also count as nonlinear.
     nonlinear = ca.which_depends(side, ca.vertcat(mpcc.w, mpcc.p), 2, True)
+    depends = ca.which_depends(side, mpcc.w, 1, True)
     jac = ca.jacobian(side, mpcc.w)
     J_csc = ca.DM(ca.Function("J", [mpcc.w, mpcc.p], [jac])(mpcc.w0, mpcc.p0))
     colidx, rowidx = J_csc.sparsity().get_ccs()
@@ -59,6 +61,9 @@ def separable_support(mpcc: Mpcc, side: ca.SX) -> list[list[int] | None]:
             support[rowidx[k]].append((col, nz[k]))
     out: list[list[int] | None] = []
     for i in range(n):
+        if not depends[i]:
+            out.append([])
+            continue
         ok = (
             not nonlinear[i]
             and bool(support[i])
@@ -142,8 +147,8 @@ class BranchNewton:
 
     Built once per `Mpcc`; the branch mask ``m`` (1 where ``G_i`` is the zero
     side) is a function argument, so changing the branch costs nothing.
-    Variables fixed by equal bounds are held fixed. Dense linear algebra:
-    meant for the small MPCCs of single simulation steps.
+    Variables fixed by equal bounds are held fixed. Sparse direct linear
+    algebra; meant for the small MPCCs of single simulation steps.
 
     Parameters
     ----------
@@ -151,15 +156,26 @@ class BranchNewton:
         Accept when the infinity norm of the residual is below ``tol``.
     sign_tol : float
         Allowed negativity of free sides, bounds and inequalities.
+    comp_tol : float
+        Allowed complementarity residual ``max_i min(|G_i|, |H_i|)``. Only
+        pairs with a side fixed by data (multipliers of a given initial
+        state) can leave one; the MPCC's own tolerance is the right bound.
     max_iter : int
         Iteration limit.
     """
 
     def __init__(
-        self, mpcc: Mpcc, *, tol: float = 1e-12, sign_tol: float = 1e-10, max_iter: int = 12
+        self,
+        mpcc: Mpcc,
+        *,
+        tol: float = 1e-12,
+        sign_tol: float = 1e-10,
+        comp_tol: float = 1e-9,
+        max_iter: int = 12,
     ) -> None:
         self.mpcc = mpcc
         self.tol, self.sign_tol, self.max_iter = tol, sign_tol, max_iter
+        self.comp_tol = comp_tol
         eq = np.flatnonzero(mpcc.lbg == mpcc.ubg)
         ineq = np.flatnonzero(mpcc.lbg < mpcc.ubg)
         self._eq_rhs = mpcc.lbg[eq]
@@ -238,26 +254,27 @@ class BranchNewton:
             w[free] += step
             iterations += 1
         violation = self._sign_violation(w, g_ineq, G, H)
-        accepted = res_norm <= self.tol and violation <= self.sign_tol
+        comp = float(np.max(np.minimum(np.abs(G), np.abs(H)), initial=0.0))
+        accepted = res_norm <= self.tol and violation <= self.sign_tol and comp <= self.comp_tol
         if accepted:
             msg = "branch solution accepted"
         elif res_norm > self.tol:
             msg = f"Newton did not converge (residual {res_norm:.1e})"
         else:
-            msg = f"branch infeasible (sign or complementarity violation {violation:.1e})"
+            msg = f"branch infeasible (sign violation {violation:.1e}, complementarity {comp:.1e})"
         return BranchSolution(
             w=w,
             accepted=accepted,
             iterations=iterations,
             residual=res_norm,
-            sign_violation=violation,
+            sign_violation=max(violation, comp),
             message=msg,
         )
 
     def _sign_violation(
         self, w: np.ndarray, g_ineq: np.ndarray, G: np.ndarray, H: np.ndarray
     ) -> float:
-        """Largest violation of bounds, inequalities, ``G, H >= 0`` and ``min(G, H) = 0``."""
+        """Largest violation of bounds, inequalities and ``G, H >= 0``."""
         mpcc = self.mpcc
         lb, ub = mpcc.lbg[self._ineq], mpcc.ubg[self._ineq]
         parts = [
@@ -267,7 +284,6 @@ class BranchNewton:
             np.maximum(g_ineq - ub, 0.0),
             np.maximum(-G, 0.0),
             np.maximum(-H, 0.0),
-            np.minimum(np.abs(G), np.abs(H)),
         ]
         return float(max((np.max(v, initial=0.0) for v in parts), default=0.0))
 
