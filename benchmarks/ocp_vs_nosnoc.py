@@ -11,9 +11,9 @@ is solved with 6 piecewise-constant control intervals by fesd (``fesd.Ocp``, pub
 and by nosnoc_py 0.2.0 (``NosnocModel`` + ``NosnocOcp`` + ``NosnocSolver``, in its own
 virtual environment, through ``nosnoc_ocp_runner.py``), on two discretisations:
 
-* ``nosnoc grid``: Radau IIA n_s = 2, 6 finite elements per control interval (the grid of
+* ``example grid``: Radau IIA n_s = 2, 6 finite elements per control interval (the grid of
   nosnoc_py's own examples/sliding_mode_ocp.py);
-* ``lecture``: Radau IIA n_s = 3, 2 finite elements per control interval.
+* ``lecture grid``: Radau IIA n_s = 3, 2 finite elements per control interval.
 
 nosnoc runs twice per discretisation: with the options of its sliding-mode example
 (``config=example``: DIFFERENTIAL IRK representation, HEURISTIC_MEAN step equilibration,
@@ -101,8 +101,8 @@ class Case:
 
 
 CASES = (
-    Case("nosnoc grid", n_s=2, n_fe=6),
-    Case("lecture", n_s=3, n_fe=2),
+    Case("example grid", n_s=2, n_fe=6),
+    Case("lecture grid", n_s=3, n_fe=2),
 )
 #: nosnoc configurations (runner spec value, label).
 NOSNOC_CONFIGS = (
@@ -562,7 +562,7 @@ def report(env: dict[str, Any], cases: list[dict[str, Any]], args: argparse.Name
                 valid = r.ok and c["rows"][0].ok
                 flag = "" if valid else "  (a run failed: not like-for-like)"
                 out.append(
-                    f"  {c['case']['name']:<12} nosnoc {r.config:<26} {_fmt(r.ratio, '.2f')}x{flag}"
+                    f"  {c['case']['name']:<13} nosnoc {r.config:<26} {_fmt(r.ratio, '.2f')}x{flag}"
                 )
     out.append("")
     out.extend(controls_section(cases))
@@ -595,7 +595,7 @@ def notes(cases: list[dict[str, Any]], args: argparse.Namespace) -> list[str]:
         f"sigma_0={eff.get('sigma_0')}, slope {eff.get('homotopy_update_slope')} "
         f"({eff.get('homotopy_update_rule')}), at most {eff.get('max_iter_homotopy')} NLPs, "
         f"cross complementarity {eff.get('cross_comp_mode')}, {eff.get('mpcc_mode')}, IPOPT "
-        f"tol {eff.get('ipopt', {}).get('tol')}"
+        f"tol {_fmt(eff.get('ipopt', {}).get('tol'), '.0e')}"
         if eff
         else "unknown (no successful nosnoc run)"
     )

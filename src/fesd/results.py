@@ -45,8 +45,17 @@ def active_sets(theta: np.ndarray, threshold: float = ACTIVE_THRESHOLD) -> list[
 
 
 def switch_times_of(t: np.ndarray, sets: list[frozenset[int]]) -> np.ndarray:
-    """Element-boundary times where the active set changes."""
-    return np.array([t[n] for n in range(1, len(sets)) if sets[n] != sets[n - 1]], dtype=float)
+    """Element-boundary times where the active set changes.
+
+    Elements of zero length (FESD may collapse one onto a switch) carry no
+    information: they are skipped, so a switch is reported once.
+    """
+    h = np.diff(t)
+    scale = float(np.max(h, initial=0.0))
+    kept = [n for n in range(len(sets)) if h[n] > 1e-10 * scale]
+    return np.array(
+        [t[b] for a, b in zip(kept, kept[1:], strict=False) if sets[b] != sets[a]], dtype=float
+    )
 
 
 @dataclass(frozen=True)
