@@ -48,10 +48,21 @@ METHODS = ("fesd", "time_stepping", "smoothing")
 
 _INF = math.inf
 
-# Adaptive barrier updates: far fewer IPOPT iterations than the monotone
-# default on the degenerate relaxed NLPs of optimal control (measured on the
-# Stewart–Anitescu and sliding-mode problems).
-_OCP_IPOPT = {"mu_strategy": "adaptive", "mu_oracle": "quality-function"}
+# Adaptive barrier updates and a moderate warm start (primal and dual) of
+# each homotopy step: on the degenerate relaxed NLPs of optimal control these
+# took the fewest IPOPT iterations of the settings tried (Stewart–Anitescu
+# and sliding-mode problems; the homotopy's defaults are tuned for the tiny
+# simulation steps).
+_OCP_IPOPT = {
+    "mu_strategy": "adaptive",
+    "mu_oracle": "quality-function",
+    "mu_init": 1e-2,
+    "warm_start_bound_push": 1e-3,
+    "warm_start_bound_frac": 1e-3,
+    "warm_start_slack_bound_push": 1e-3,
+    "warm_start_slack_bound_frac": 1e-3,
+    "warm_start_mult_bound_push": 1e-3,
+}
 
 # A region counts as active for the branch NLP when its weight exceeds this
 # at some stage: far above what a relaxation leaves in inactive regions
@@ -60,6 +71,10 @@ _BRANCH_ACTIVE = 1e-3
 # Relative slack by which a branch NLP may exceed the cost of the relaxed point
 # it starts from (the relaxation's cost approaches the MPCC's from below).
 _BRANCH_COST_SLACK = 1e-3
+# Branch NLP rounds that may add boundaries to exact step equilibration, and
+# the residual of eta * dh that calls for one.
+_BRANCH_ROUNDS = 3
+_STEP_EQ_TOL = 1e-9
 
 
 @dataclass(frozen=True)
@@ -106,7 +121,7 @@ class OcpOptions:
     method: str = "fesd"
     smoothing_sigmas: tuple[float, ...] = (1e-1, 1e-2, 1e-3)
     polish: bool = True
-    polish_below: float = 1e-4
+    polish_below: float = 1e-2
     constraints_everywhere: bool = False
 
     def __post_init__(self) -> None:
@@ -490,6 +505,14 @@ class _Transcription:
             for k, iv in enumerate(intervals)
             for n, (_, dh) in enumerate(iv.step_equilibration)
         ]
+        # eta_n * dh_n of every such boundary: the exact condition's residual.
+        self._step_eq_residual = NumericFunction(
+            ca.Function(
+                "step_eq",
+                [reg.w, b.parameters.p],
+                [ca.vertcat(*[eta * dh for iv in intervals for eta, dh in iv.step_equilibration])],
+            )
+        )
         # Readout of everything a result reports.
         elements = [e for iv in intervals for e in iv.elements]
         xb = ca.horzcat(x0, *[e.x_end for e in elements]).T
@@ -656,7 +679,7 @@ class _Transcription:
         exact = self.mpcc_exact
         f_relaxed, f_branch = exact.objective_value(w, p), exact.objective_value(w_pol, p)
         ok = (
-            ipopt_status in ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+            ipopt_status == "Solve_Succeeded"
             and exact.complementarity_residual(w_pol, p) <= options.comp_tol
             and exact.constraint_violation(w_pol, p) <= 1e-6
             and f_branch <= f_relaxed + _BRANCH_COST_SLACK * max(1.0, abs(f_relaxed))
@@ -667,23 +690,33 @@ class _Transcription:
         mpcc = self.mpcc_relaxed
         G, H = mpcc.complementarity_values(w, p)
         mask = (G <= H).astype(float)
-        extra = []
-        if self._step_eq:
-            # Exact step equilibration on the branch: equal steps across every
-            # boundary where the active set does not change.
-            theta = self._readout(w, p)[2]
-            n_s = self.ocp.discretization.tableau.n_stages
-            sets = active_sets(theta.reshape(-1, n_s, theta.shape[1]), _BRANCH_ACTIVE)
-            extra = [dh for before, after, dh in self._step_eq if sets[before] == sets[after]]
+        # The branch NLP is smooth and starts close to its solution: IPOPT's
+        # defaults, not the homotopy's barrier tuning.
         ipopt = {
             "tol": options.nlp_tol,
             "max_iter": options.max_iter,
             "max_cpu_time": options.max_cpu_time,
-            **options.ipopt_options,
         }
-        return BranchNlp(mpcc, ipopt).solve(
-            w, p, mask, extra_equalities=ca.vertcat(*extra) if extra else None
-        )
+        branch = BranchNlp(mpcc, ipopt)
+        if not self._step_eq:
+            return branch.solve(w, p, mask)
+        # Exact step equilibration on the branch: equal steps across every
+        # boundary where the active set does not change. Where the guess of
+        # those boundaries was short, the solution shows it (eta * dh != 0):
+        # add them and solve again.
+        theta = self._readout(w, p)[2]
+        n_s = self.ocp.discretization.tableau.n_stages
+        sets = active_sets(theta.reshape(-1, n_s, theta.shape[1]), _BRANCH_ACTIVE)
+        equal = {j for j, (a, b, _) in enumerate(self._step_eq) if sets[a] == sets[b]}
+        for _ in range(_BRANCH_ROUNDS):
+            extra = ca.vertcat(*[self._step_eq[j][2] for j in sorted(equal)])
+            w_b, status, iterations = branch.solve(w, p, mask, extra_equalities=extra)
+            (residual,) = self._step_eq_residual(w_b, p)
+            missing = set(np.flatnonzero(np.abs(residual) > _STEP_EQ_TOL).tolist()) - equal
+            if not missing:
+                break
+            equal |= missing
+        return w_b, status, iterations
 
     def _result(self, w, p, status, message, stats, polished, t_start) -> OcpResult:
         xb, xs, theta, h, u, cost, T = self._readout(w, p)
