@@ -609,11 +609,11 @@ def notes(cases: list[dict[str, Any]], args: argparse.Namespace) -> list[str]:
             name = f"{c['case']['name']} {r.package} {r.config.split(' ')[0]}"
             if a["ok"] and b["ok"]:
                 d = abs(a["terminal_error"] - b["terminal_error"])
-                dx = float(np.max(np.abs(np.subtract(a["x_final"], b["x_final"]))))
-                verdict = "agree" if d <= RESIM_AGREEMENT else "DO NOT agree"
+                dq = float(np.max(np.abs(np.subtract(a["x_final"][:2], b["x_final"][:2]))))
+                verdict = "agree" if max(d, dq) <= RESIM_AGREEMENT else "do NOT agree"
                 check_lines.append(
                     f"{name}: |err_{a['refine']} - err_{b['refine']}| = {d:.1e}, "
-                    f"max|x_{a['refine']}(4) - x_{b['refine']}(4)| = {dx:.1e} ({verdict} "
+                    f"max|q_{a['refine']}(4) - q_{b['refine']}(4)| = {dq:.1e} ({verdict} "
                     f"to {RESIM_AGREEMENT:.0e})"
                 )
             else:

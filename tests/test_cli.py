@@ -198,7 +198,9 @@ def test_ocp_sliding_mode_compares_methods_and_plots(
 
 
 def test_ocp_stewart_anitescu(capsys: pytest.CaptureFixture[str]) -> None:
-    assert main(["ocp", "stewart-anitescu", "--n-elements", "6"]) == 0
+    # 10 elements: quick, and no element collapses onto the switch (with very
+    # few elements and gamma_h = 1 one can, and FESD may stop 1e-4 off x0*).
+    assert main(["ocp", "stewart-anitescu", "--n-elements", "10"]) == 0
     out = capsys.readouterr().out
     assert "x0* = -1.42757223208" in out
     for name in ("FESD", "time stepping", "smoothing"):
