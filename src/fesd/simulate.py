@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import casadi as ca
 import numpy as np
@@ -323,8 +323,7 @@ class StepProblem:
 
     def initial_algebraics(self, x0: np.ndarray, p: np.ndarray) -> dict[str, np.ndarray]:
         """Stage algebraics at ``x0`` with the regions of smallest indicator active."""
-        lam = self.reformulation.point_values(x0, p)["lam"]
-        return self.algebraics_for(x0, p, self.active_regions(np.where(lam <= 1e-12, 1.0, 0.0)))
+        return self.reformulation.stage_guess(x0, p)
 
     def param_slice(self, name: str) -> slice:
         return self._param_slices[name]
@@ -425,11 +424,7 @@ def _merge(obj, cls, overrides: dict, name: str):
     if obj is not None and not isinstance(obj, cls):
         raise ValueError(f"{name}: expected a {cls.__name__}, got {type(obj).__name__}")
     base = obj if obj is not None else cls()
-    if not overrides:
-        return base
-    from dataclasses import replace
-
-    return replace(base, **overrides)
+    return replace(base, **overrides) if overrides else base
 
 
 def _run(
@@ -472,26 +467,29 @@ def _solve_step(problem: StepProblem, k: int, t_now: float, w_guess: np.ndarray,
     newton = problem.newton
     newton_iters = 0
     base = {"step": k, "t_start": t_now, "cpu_time": 0.0}
+
+    def without_nlp(method: str, w: np.ndarray, message: str) -> tuple[np.ndarray, dict]:
+        stat = {
+            **base,
+            "method": method,
+            "polished": False,
+            "nlp_solves": 0,
+            "ipopt_iterations": 0,
+            "newton_iterations": newton_iters,
+            "comp_residual": problem.mpcc.complementarity_residual(w, pvec),
+            "success": True,
+            "message": message,
+        }
+        return w, stat
+
     if opts.predict_active_set:
         # Nothing switches in a predicted step: its grid is equidistant.
         mask = newton.mask_from(w_guess, pvec)
         branch = newton.solve(w_guess, pvec, mask, fixed=problem.fixed_when_predicted)
         newton_iters += branch.iterations
         if branch.accepted:
-            stat = {
-                **base,
-                "method": "predicted",
-                "polished": False,
-                "nlp_solves": 0,
-                "ipopt_iterations": 0,
-                "newton_iterations": newton_iters,
-                "comp_residual": problem.mpcc.complementarity_residual(branch.w, pvec),
-                "success": True,
-                "message": branch.message,
-            }
-            return branch.w, stat
-
-        if problem.options.fesd and not branch.accepted:
+            return without_nlp("predicted", branch.w, branch.message)
+        if problem.options.fesd:
             x = pvec[problem.param_slice("x0")]
             p = pvec[problem.param_slice("p")]
             active = problem.active_regions(problem.stage_weights_of(w_guess))
@@ -500,18 +498,9 @@ def _solve_step(problem: StepProblem, k: int, t_now: float, w_guess: np.ndarray,
                 sol = newton.solve(w_try, pvec, newton.mask_from(w_try, pvec))
                 newton_iters += sol.iterations
                 if sol.accepted:
-                    stat = {
-                        **base,
-                        "method": "predicted_switch",
-                        "polished": False,
-                        "nlp_solves": 0,
-                        "ipopt_iterations": 0,
-                        "newton_iterations": newton_iters,
-                        "comp_residual": problem.mpcc.complementarity_residual(sol.w, pvec),
-                        "success": True,
-                        "message": "switch located by a branch solve",
-                    }
-                    return sol.w, stat
+                    return without_nlp(
+                        "predicted_switch", sol.w, "switch located by a branch solve"
+                    )
 
     polished = False
 
