@@ -25,6 +25,12 @@ from fesd.numeric import NumericFunction
 
 __all__ = ["BranchNewton", "BranchNlp", "BranchSolution", "separable_support"]
 
+# Branch systems with up to this many unknowns use dense linear algebra:
+# faster than sparse factorisations there, and below the sizes at which
+# OpenBLAS starts threads, whose start-up dominates (and on a loaded machine
+# explodes, measured 0.2 ms -> 185 ms for n = 150) for small matrices.
+_DENSE_MAX = 96
+
 
 @dataclass(frozen=True)
 class BranchSolution:
@@ -188,7 +194,7 @@ class BranchNewton:
         # One evaluation gives the Newton system and everything acceptance checks.
         self._evaluate = NumericFunction(
             ca.Function("branch", [mpcc.w, mpcc.p, mask], [r, J, g_ineq, mpcc.G, mpcc.H]),
-            sparse=(1,),
+            sparse=() if mpcc.n_w <= _DENSE_MAX else (1,),
         )
         self._pairs = NumericFunction(ca.Function("pairs", [mpcc.w, mpcc.p], [mpcc.G, mpcc.H]))
         self._free_default = mpcc.lbw < mpcc.ubw
@@ -288,26 +294,39 @@ class BranchNewton:
         return float(max((np.max(v, initial=0.0) for v in parts), default=0.0))
 
 
-def _newton_step(J: sp.csc_matrix, r: np.ndarray) -> np.ndarray | None:
-    """Solve ``J d = -r`` (Gauss–Newton if not square); ``None`` if it breaks down.
+def _newton_step(J: np.ndarray | sp.spmatrix, r: np.ndarray) -> np.ndarray | None:
+    """Solve ``J d = -r`` (least squares if not square); ``None`` if it breaks down."""
+    if sp.issparse(J):
+        return _sparse_step(J, r)
+    # Rows of the inactive side of each pair are identically zero: drop them.
+    rows = np.flatnonzero(np.any(J != 0.0, axis=1) | (r != 0.0))
+    J, r = J[rows], r[rows]
+    step = None
+    if J.shape[0] == J.shape[1]:
+        try:
+            step = np.linalg.solve(J, -r)
+        except np.linalg.LinAlgError:
+            step = None
+    if step is None or not np.all(np.isfinite(step)):
+        # Redundant rows or free directions: the minimum-norm least-squares step.
+        step, *_ = np.linalg.lstsq(J, -r, rcond=None)
+    return step if np.all(np.isfinite(step)) else None
 
-    Sparse direct solves: the systems are sparse, and dense LAPACK calls on
-    small matrices are dominated by BLAS threading overhead.
-    """
+
+def _sparse_step(J: sp.spmatrix, r: np.ndarray) -> np.ndarray | None:
     J = sp.csr_matrix(J)
     J.eliminate_zeros()
-    # Rows of the inactive side of each pair are identically zero: drop them.
     rows = np.flatnonzero((np.diff(J.indptr) > 0) | (r != 0.0))
     J, r = J[rows], r[rows]
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", spla.MatrixRankWarning)
-        if J.shape[0] == J.shape[1]:
+    step = None
+    if J.shape[0] == J.shape[1]:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", spla.MatrixRankWarning)
             try:
                 step = spla.spsolve(J.tocsc(), -r)
             except RuntimeError:  # SuperLU: exactly singular
-                step = np.full(J.shape[1], np.nan)
-            if np.all(np.isfinite(step)):
-                return step
+                step = None
+    if step is None or not np.all(np.isfinite(step)):
         # Redundant rows (consistent, e.g. boundary conditions implied twice) or
         # free directions: the minimum-norm least-squares step, which LSQR
         # reaches from zero.
