@@ -408,9 +408,13 @@ def constraint_violation(prob: Any, w: np.ndarray, p: np.ndarray) -> float:
     return float(np.max(np.maximum(0.0, np.maximum(prob.lbg - g, g - prob.ubg))))
 
 
-def switch_times(theta_list: list[np.ndarray], t_grid: np.ndarray, n_s: int) -> list[float]:
-    """Finite-element boundaries across which theta (last stage point) jumps by > 0.1."""
-    per_fe = [np.ravel(theta_list[i]) for i in range(n_s - 1, len(theta_list), n_s)]
+def switch_times(theta_list: list[np.ndarray], t_grid: np.ndarray) -> list[float]:
+    """Finite-element boundaries across which theta jumps by more than 0.1.
+
+    ``theta_list`` is nosnoc's ``results["theta_list"]``: one entry per finite element, the
+    theta of its last RK stage (``get_cont_algebraic_indices``).
+    """
+    per_fe = [np.ravel(th) for th in theta_list]
     return [
         float(t_grid[k])
         for k in range(1, len(per_fe))
@@ -498,7 +502,7 @@ def run(spec: dict[str, Any]) -> dict[str, Any]:
         "h": h.tolist(),
         "t_grid": t_grid.tolist(),
         "h_min": float(np.min(h)),
-        "switch_times": switch_times(results["theta_list"], t_grid, opts.n_s),
+        "switch_times": switch_times(results["theta_list"], t_grid),
     }
 
 

@@ -1,0 +1,171 @@
+"""MPCC data, relaxations, the homotopy and branch solves on small problems."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from fesd.mpcc import (
+    BranchNewton,
+    BranchNlp,
+    HomotopyOptions,
+    HomotopySolver,
+    Mpcc,
+    load_nosbench,
+    relax,
+)
+
+NOSBENCH = Path(__file__).resolve().parents[2] / "shared" / "nosbench-dev" / "problems"
+
+
+def _corner_mpcc(w0=(0.6, 0.3), lb=0.0) -> Mpcc:
+    """min (x - 1)^2 + (y - 1)^2  s.t.  0 <= x ⟂ y >= 0: minima (1, 0) and (0, 1), f = 1."""
+    w = ca.SX.sym("w", 2)
+    return Mpcc(
+        w=w,
+        p=ca.SX(0, 1),
+        f=(w[0] - 1) ** 2 + (w[1] - 1) ** 2,
+        g=ca.SX(0, 1),
+        lbg=[],
+        ubg=[],
+        G=w[0],
+        H=w[1],
+        lbw=[lb, lb],
+        ubw=[np.inf, np.inf],
+        w0=list(w0),
+        p0=[],
+    )
+
+
+def test_homotopy_reaches_a_minimiser_and_records_statistics() -> None:
+    mpcc = _corner_mpcc()
+    result = HomotopySolver(mpcc, HomotopyOptions(comp_tol=1e-9)).solve()
+    assert result.success, result.message
+    # One of the two minimisers, to the NLP tolerance.
+    assert min(np.abs(result.w - [1.0, 0.0]).max(), np.abs(result.w - [0.0, 1.0]).max()) <= 1e-8
+    assert abs(result.f - 1.0) <= 1e-8
+    assert result.comp_residual <= 1e-9
+    sigmas = [s.sigma for s in result.nlp_stats]
+    assert sigmas[0] == 1.0 and all(b < a for a, b in zip(sigmas, sigmas[1:], strict=False))
+    assert all(s.success and s.iterations >= 0 for s in result.nlp_stats)
+    # Early exit: it stops at the first NLP that meets the tolerance.
+    assert result.nlp_stats[-1].comp_residual <= 1e-9
+    assert all(s.comp_residual > 1e-9 for s in result.nlp_stats[:-1])
+
+
+def test_sign_rows_are_added_when_bounds_do_not_imply_them() -> None:
+    # With free variables, G >= 0 and H >= 0 must become constraints.
+    nlp = relax(_corner_mpcc(lb=-np.inf), "scholtes")
+    assert nlp.g.numel() == 3  # G >= 0, H >= 0, G H <= sigma
+    nlp_bounded = relax(_corner_mpcc(), "scholtes")
+    assert nlp_bounded.g.numel() == 1  # only G H <= sigma
+
+
+@pytest.mark.parametrize("relaxation", ["scholtes", "smoothing", "l1_penalty"])
+def test_relaxations_solve_the_corner_problem(relaxation: str) -> None:
+    result = HomotopySolver(_corner_mpcc(), HomotopyOptions(relaxation=relaxation)).solve()
+    assert result.success, result.message
+    assert abs(result.f - 1.0) <= 1e-6
+
+
+def test_infeasible_mpcc_reports_failure() -> None:
+    w = ca.SX.sym("w", 2)
+    mpcc = Mpcc(
+        w=w, p=ca.SX(0, 1), f=ca.sumsqr(w), g=w[0] + w[1], lbg=[-1.0], ubg=[-1.0],
+        G=w[0], H=w[1], lbw=[0, 0], ubw=[np.inf, np.inf], w0=[0.1, 0.1], p0=[],
+    )  # fmt: skip
+    result = HomotopySolver(mpcc, HomotopyOptions(max_iter=100)).solve()
+    assert result.status == "failed"
+    assert "IPOPT" in result.message
+
+
+def test_iteration_limit_is_reported() -> None:
+    result = HomotopySolver(_corner_mpcc(), HomotopyOptions(max_homotopy_iter=2)).solve()
+    assert result.status == "not_converged"
+    assert result.n_nlp == 2
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "name"),
+    [
+        ({"kappa": 1.0}, "kappa"),
+        ({"sigma_0": 0.0}, "sigma_0"),
+        ({"comp_tol": -1e-9}, "comp_tol"),
+        ({"max_iter": 0}, "max_iter"),
+        ({"relaxation": "fischer"}, "relaxation"),
+        ({"max_retries": -1}, "max_retries"),
+        ({"ipopt_options": [("tol", 1)]}, "ipopt_options"),
+    ],
+)
+def test_homotopy_options_are_validated(kwargs: dict, name: str) -> None:
+    with pytest.raises(ValueError, match=rf"^{name}:"):
+        HomotopyOptions(**kwargs)
+
+
+def test_homotopy_options_are_immutable_copies() -> None:
+    extra = {"tol": 1e-8}
+    opts = HomotopyOptions(ipopt_options=extra)
+    extra["tol"] = 1.0
+    assert opts.ipopt_options["tol"] == 1e-8
+    with pytest.raises(AttributeError):
+        opts.kappa = 0.5  # type: ignore[misc]
+
+
+def test_mpcc_data_is_validated() -> None:
+    w = ca.SX.sym("w", 2)
+    base = dict(
+        w=w, p=ca.SX(0, 1), f=ca.sumsqr(w), g=ca.SX(0, 1), lbg=[], ubg=[], G=w[0], H=w[1],
+        lbw=[0, 0], ubw=[1, 1], w0=[0, 0], p0=[],
+    )  # fmt: skip
+    with pytest.raises(ValueError, match="^lbw: expected 2 entries"):
+        Mpcc(**{**base, "lbw": [0, 0, 0]})
+    with pytest.raises(ValueError, match="^w0:"):
+        Mpcc(**{**base, "w0": [0, np.nan]})
+    with pytest.raises(ValueError, match="^lbw: exceeds ubw"):
+        Mpcc(**{**base, "lbw": [2, 0]})
+    with pytest.raises(ValueError, match="^G, H: sizes differ"):
+        Mpcc(**{**base, "H": w})
+
+
+def test_branch_newton_accepts_feasible_and_rejects_infeasible_branches() -> None:
+    # 0 <= x ⟂ y >= 0 with x + y = 1: branches (1, 0) and (0, 1).
+    w = ca.SX.sym("w", 2)
+    mpcc = Mpcc(
+        w=w, p=ca.SX(0, 1), f=ca.SX(0), g=w[0] + w[1], lbg=[1.0], ubg=[1.0], G=w[0], H=w[1],
+        lbw=[0, 0], ubw=[np.inf, np.inf], w0=[0.7, 0.2], p0=[],
+    )  # fmt: skip
+    newton = BranchNewton(mpcc)
+    p = np.zeros(0)
+    mask = newton.mask_from(mpcc.w0, p)
+    np.testing.assert_array_equal(mask, [0.0])  # y is the smaller side
+    sol = newton.solve(mpcc.w0, p, mask)
+    assert sol.accepted, sol.message
+    np.testing.assert_allclose(sol.w, [1.0, 0.0], atol=1e-14)
+    # Fixing x as the zero side while x must stay at its guess is infeasible.
+    bad = newton.solve(np.array([0.7, 0.2]), p, np.array([1.0]), fixed=np.array([1]))
+    assert not bad.accepted
+    assert "did not converge" in bad.message or "infeasible" in bad.message
+
+
+def test_branch_nlp_solves_the_tightened_problem() -> None:
+    mpcc = _corner_mpcc(w0=(0.2, 0.9))
+    w, status, _ = BranchNlp(mpcc).solve(mpcc.w0, np.zeros(0), np.array([1.0]))
+    assert status == "Solve_Succeeded"
+    np.testing.assert_allclose(w, [0.0, 1.0], atol=1e-8)  # x fixed to 0, y free: (0, 1)
+
+
+@pytest.mark.skipif(not NOSBENCH.exists(), reason="shared/nosbench-dev not available")
+def test_nosbench_problem_loads_and_solves() -> None:
+    path = NOSBENCH / "CLS1D_001_001_002_1_GL_CLS_3_ELC_0.json.gz"
+    mpcc = load_nosbench(path)
+    assert mpcc.name == "CLS1D_001_001_002_1_GL_CLS_3_ELC_0"
+    assert mpcc.n_w == len(mpcc.lbw) == len(mpcc.w0)
+    assert mpcc.n_comp > 0
+    result = HomotopySolver(mpcc).solve()
+    # The suite's criterion: violation <= 1e-6 and complementarity <= 1e-9.
+    assert result.success, result.message
+    assert mpcc.constraint_violation(result.w) <= 1e-6
+    assert mpcc.complementarity_residual(result.w) <= 1e-9
