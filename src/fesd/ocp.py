@@ -53,6 +53,9 @@ _INF = math.inf
 # took the fewest IPOPT iterations of the settings tried (Stewart–Anitescu
 # and sliding-mode problems; the homotopy's defaults are tuned for the tiny
 # simulation steps).
+# The homotopy's NLPs only have to lead to the right branch; the branch NLP
+# (tolerance _BRANCH_TOL) gives the returned solution.
+_OCP_NLP_TOL = 1e-6
 _OCP_IPOPT = {
     "mu_strategy": "adaptive",
     "mu_oracle": "quality-function",
@@ -74,6 +77,8 @@ _BRANCH_COST_SLACK = 1e-3
 # Branch NLP rounds that may add boundaries to exact step equilibration, and
 # the residual of eta * dh that calls for one.
 _BRANCH_ROUNDS = 3
+# IPOPT tolerance of the branch NLP: its solution is the one returned.
+_BRANCH_TOL = 1e-10
 _STEP_EQ_TOL = 1e-9
 
 
@@ -397,12 +402,13 @@ class Ocp:
             fixed initial state).
         u_guess : array (n_u,) or (n_intervals, n_u), optional
         solver : HomotopyOptions, optional
-            Default: `HomotopyOptions` with IPOPT's adaptive barrier strategy.
+            Default: `HomotopyOptions` with IPOPT's adaptive barrier strategy
+            and ``nlp_tol=1e-6`` (the final branch NLP is solved to 1e-10).
         **solver_options
             Fields of `HomotopyOptions` by name (``comp_tol``, ``max_iter``, ...).
         """
         (kw,) = split_options(solver_options, HomotopyOptions)
-        s_opts = solver or HomotopyOptions(ipopt_options=_OCP_IPOPT)
+        s_opts = solver or HomotopyOptions(ipopt_options=_OCP_IPOPT, nlp_tol=_OCP_NLP_TOL)
         s_opts = replace(s_opts, **kw) if kw else s_opts
         return self._build().solve(x_guess, u_guess, s_opts)
 
@@ -536,6 +542,7 @@ class _Transcription:
         self._elements = elements
         self.build_time = time.perf_counter() - t_build
         self._homotopy: HomotopySolver | None = None
+        self._branch: tuple[HomotopyOptions, BranchNlp] | None = None
 
     @staticmethod
     def _sort_constraints(ocp: Ocp):
@@ -686,18 +693,25 @@ class _Transcription:
         )
         return w_pol if ok else None
 
+    def _branch_solver(self, options: HomotopyOptions) -> BranchNlp:
+        """The branch NLP, built once per set of solver options."""
+        if self._branch is None or self._branch[0] != options:
+            # Smooth and started close to its solution: IPOPT's defaults, not the
+            # homotopy's barrier tuning, and the final tolerance.
+            ipopt = {
+                "tol": min(options.nlp_tol, _BRANCH_TOL),
+                "max_iter": options.max_iter,
+                "max_cpu_time": options.max_cpu_time,
+            }
+            dh = ca.vertcat(*[dh for _, _, dh in self._step_eq])
+            self._branch = (options, BranchNlp(self.mpcc_relaxed, ipopt, switchable=dh))
+        return self._branch[1]
+
     def _branch_nlp(self, w: np.ndarray, p: np.ndarray, options: HomotopyOptions):
         mpcc = self.mpcc_relaxed
         G, H = mpcc.complementarity_values(w, p)
         mask = (G <= H).astype(float)
-        # The branch NLP is smooth and starts close to its solution: IPOPT's
-        # defaults, not the homotopy's barrier tuning.
-        ipopt = {
-            "tol": options.nlp_tol,
-            "max_iter": options.max_iter,
-            "max_cpu_time": options.max_cpu_time,
-        }
-        branch = BranchNlp(mpcc, ipopt)
+        branch = self._branch_solver(options)
         if not self._step_eq:
             return branch.solve(w, p, mask)
         # Exact step equilibration on the branch: equal steps across every
@@ -707,15 +721,14 @@ class _Transcription:
         theta = self._readout(w, p)[2]
         n_s = self.ocp.discretization.tableau.n_stages
         sets = active_sets(theta.reshape(-1, n_s, theta.shape[1]), _BRANCH_ACTIVE)
-        equal = {j for j, (a, b, _) in enumerate(self._step_eq) if sets[a] == sets[b]}
+        equal = np.array([sets[a] == sets[b] for a, b, _ in self._step_eq])
         for _ in range(_BRANCH_ROUNDS):
-            extra = ca.vertcat(*[self._step_eq[j][2] for j in sorted(equal)])
-            w_b, status, iterations = branch.solve(w, p, mask, extra_equalities=extra)
+            w_b, status, iterations = branch.solve(w, p, mask, switched_on=equal)
             (residual,) = self._step_eq_residual(w_b, p)
-            missing = set(np.flatnonzero(np.abs(residual) > _STEP_EQ_TOL).tolist()) - equal
-            if not missing:
+            missing = (np.abs(residual) > _STEP_EQ_TOL) & ~equal
+            if not missing.any():
                 break
-            equal |= missing
+            equal = equal | missing
         return w_b, status, iterations
 
     def _result(self, w, p, status, message, stats, polished, t_start) -> OcpResult:

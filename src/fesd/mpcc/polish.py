@@ -83,24 +83,63 @@ class BranchNlp:
     """The MPCC on one branch as a smooth NLP (the tightened NLP), solved by IPOPT.
 
     Zero sides that are combinations of nonnegative variables fix those
-    variables to zero through their bounds; other zero sides become
-    equality constraints. A solution is exactly complementary and, where the
+    variables to zero through their bounds; other zero sides, and the
+    caller's ``switchable`` equalities that a branch turns on, are imposed
+    through slack variables ``s = expr`` whose bounds are ``[0, 0]`` when on
+    and free when off. So the NLP is built once and every branch is just a
+    change of bounds. A solution is exactly complementary and, where the
     branch is the right one, a stationary point of the MPCC (B-stationarity
-    is not verified). The NLP depends on the branch, so it is built per call;
-    it is meant for the one final solve after a homotopy.
+    is not verified).
+
+    Parameters
+    ----------
+    switchable : SX, optional
+        Expressions in ``(w, p)`` that `solve` may require to vanish.
     """
 
-    def __init__(self, mpcc: Mpcc, ipopt_options: dict | None = None) -> None:
+    def __init__(
+        self,
+        mpcc: Mpcc,
+        ipopt_options: dict | None = None,
+        switchable: ca.SX | None = None,
+    ) -> None:
         self.mpcc = mpcc
         self._support_G = separable_support(mpcc, mpcc.G)
         self._support_H = separable_support(mpcc, mpcc.H)
-        self._ipopt = {
+        # Slacks: non-separable G entries, non-separable H entries, then switchable.
+        self._G_rows = [i for i, s in enumerate(self._support_G) if s is None]
+        self._H_rows = [i for i, s in enumerate(self._support_H) if s is None]
+        extra = switchable if switchable is not None else ca.SX(0, 1)
+        self._n_switchable = int(extra.numel())
+        expr = ca.vertcat(
+            mpcc.G[self._G_rows] if self._G_rows else ca.SX(0, 1),
+            mpcc.H[self._H_rows] if self._H_rows else ca.SX(0, 1),
+            extra,
+        )
+        n_s = int(expr.numel())
+        slack = ca.SX.sym("slack", n_s)
+        self._slack_values = NumericFunction(ca.Function("slack0", [mpcc.w, mpcc.p], [expr]))
+        ipopt = {
             "print_level": 0,
             "sb": "yes",
             "bound_relax_factor": 0.0,
             "tol": 1e-10,
             **(ipopt_options or {}),
         }
+        self._solver = ca.nlpsol(
+            "branch_nlp",
+            "ipopt",
+            {
+                "x": ca.vertcat(mpcc.w, slack),
+                "p": mpcc.p,
+                "f": mpcc.f,
+                "g": ca.vertcat(mpcc.g, slack - expr),
+            },
+            {"print_time": False, "error_on_fail": False, "ipopt": ipopt},
+        )
+        self._lbg = np.concatenate([mpcc.lbg, np.zeros(n_s)])
+        self._ubg = np.concatenate([mpcc.ubg, np.zeros(n_s)])
+        self._n_slack = n_s
 
     def solve(
         self,
@@ -108,43 +147,42 @@ class BranchNlp:
         p: np.ndarray,
         mask: np.ndarray,
         *,
-        extra_equalities: ca.SX | None = None,
+        switched_on: np.ndarray | None = None,
     ) -> tuple[np.ndarray, str, int]:
         """Solve the branch ``mask`` (1 where ``G_i`` is zero) from ``w0``.
 
-        ``extra_equalities`` (SX in ``w, p``, ``= 0``) are added as
-        constraints. Returns ``(w, ipopt_status, iterations)``.
+        ``switched_on`` (bool per switchable expression) selects which of
+        them must vanish. Returns ``(w, ipopt_status, iterations)``.
         """
         mpcc = self.mpcc
         lbw, ubw = mpcc.lbw.copy(), mpcc.ubw.copy()
-        rows: list[ca.SX] = []
-        for side, supports, zero in (
-            (mpcc.G, self._support_G, mask > 0.5),
-            (mpcc.H, self._support_H, mask <= 0.5),
-        ):
+        zero_G, zero_H = mask > 0.5, mask <= 0.5
+        for supports, zero in ((self._support_G, zero_G), (self._support_H, zero_H)):
             for i in np.flatnonzero(zero):
-                support = supports[i]
-                if support is None:
-                    rows.append(side[int(i)])
-                else:
-                    lbw[support] = 0.0
-                    ubw[support] = 0.0
-        if extra_equalities is not None and extra_equalities.numel():
-            rows.append(extra_equalities)
-        eq = ca.vertcat(*rows) if rows else ca.SX(0, 1)
-        g = ca.vertcat(mpcc.g, eq)
-        lbg = np.concatenate([mpcc.lbg, np.zeros(int(eq.numel()))])
-        ubg = np.concatenate([mpcc.ubg, np.zeros(int(eq.numel()))])
-        solver = ca.nlpsol(
-            "branch_nlp",
-            "ipopt",
-            {"x": mpcc.w, "p": mpcc.p, "f": mpcc.f, "g": g},
-            {"print_time": False, "error_on_fail": False, "ipopt": self._ipopt},
+                if supports[i]:
+                    lbw[supports[i]] = 0.0
+                    ubw[supports[i]] = 0.0
+        on = np.concatenate(
+            [
+                zero_G[self._G_rows],
+                zero_H[self._H_rows],
+                np.zeros(self._n_switchable, bool) if switched_on is None else switched_on,
+            ]
+        ).astype(bool)
+        lbs = np.where(on, 0.0, -np.inf)
+        ubs = np.where(on, 0.0, np.inf)
+        (s0,) = self._slack_values(w0, p)
+        x0 = np.concatenate([np.clip(w0, lbw, ubw), np.clip(s0, lbs, ubs)])
+        sol = self._solver(
+            x0=x0,
+            p=p,
+            lbx=np.concatenate([lbw, lbs]),
+            ubx=np.concatenate([ubw, ubs]),
+            lbg=self._lbg,
+            ubg=self._ubg,
         )
-        w_start = np.clip(w0, lbw, ubw)
-        sol = solver(x0=w_start, p=p, lbx=lbw, ubx=ubw, lbg=lbg, ubg=ubg)
-        st = solver.stats()
-        w = np.asarray(sol["x"], dtype=float).ravel()
+        st = self._solver.stats()
+        w = np.asarray(sol["x"], dtype=float).ravel()[: mpcc.n_w]
         return w, str(st.get("return_status", "unknown")), int(st.get("iter_count", 0))
 
 
