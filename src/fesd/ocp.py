@@ -543,6 +543,7 @@ class _Transcription:
         self.build_time = time.perf_counter() - t_build
         self._homotopy: HomotopySolver | None = None
         self._branch: tuple[HomotopyOptions, BranchNlp] | None = None
+        self._branch_solves = 0
 
     @staticmethod
     def _sort_constraints(ocp: Ocp):
@@ -648,6 +649,7 @@ class _Transcription:
         if self._homotopy is None or self._homotopy.options != options:
             self._homotopy = HomotopySolver(self.mpcc_relaxed, options)
         solver = self._homotopy
+        self._branch_solves = 0
         p = self._parameters()
         w = self.initial_guess(x_guess, u_guess, p)
         stats = []
@@ -680,6 +682,7 @@ class _Transcription:
         return self._result(w, p, status, message, tuple(stats), polished, t_start)
 
     def _finish(self, w: np.ndarray, p: np.ndarray, options: HomotopyOptions):
+        self._branch_solves += 1
         """The branch NLP's solution, if it is exactly complementary, feasible and
         not worse than the relaxed point (a worse one means a wrong branch); else None."""
         w_pol, ipopt_status, _ = self._branch_nlp(w, p, options)
@@ -761,6 +764,7 @@ class _Transcription:
             message=message,
             nlp_stats=stats,
             polished=polished,
+            branch_solves=self._branch_solves,
             build_time=self.build_time,
             solve_time=time.perf_counter() - t_start,
             w=w,

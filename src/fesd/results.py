@@ -168,6 +168,9 @@ class OcpResult:
         Every NLP of the homotopy.
     polished : bool
         Whether the branch NLP (exact complementarity) gave the final point.
+    branch_solves : int
+        Branch NLP attempts (each one call of a branch NLP, up to three
+        IPOPT solves when step equilibration adds boundaries).
     build_time, solve_time : float
         Seconds.
     w : ndarray
@@ -191,6 +194,7 @@ class OcpResult:
     message: str
     nlp_stats: tuple
     polished: bool
+    branch_solves: int
     build_time: float
     solve_time: float
     w: np.ndarray
@@ -221,9 +225,8 @@ class OcpResult:
             f"complementarity {self.comp_residual:.2e}",
             f"violation       {self.constraint_violation:.2e}",
             "switch times    " + np.array2string(self.switch_times, precision=8, separator=", "),
-            f"NLP solves      {self.nlp_solves} (+ branch NLP)"
-            if self.polished
-            else f"NLP solves      {self.nlp_solves}",
+            f"NLP solves      {self.nlp_solves} homotopy, {self.branch_solves} branch "
+            f"({'used' if self.polished else 'not used'})",
             f"build / solve   {1e3 * self.build_time:.1f} ms / {1e3 * self.solve_time:.1f} ms",
         ]
         return "\n".join(lines)

@@ -176,7 +176,7 @@ class HomotopySolver:
             "bound_relax_factor": 0.0,
             **opts.ipopt_options,
         }
-        casadi_opts: dict = {"print_time": False, "error_on_fail": False}
+        casadi_opts: dict = {"print_time": False, "error_on_fail": False, "record_time": True}
         if opts.jit:
             casadi_opts.update({"jit": True, "compiler": "shell", "jit_options": {"flags": "-O2"}})
         problem = {"x": nlp.x, "p": nlp.p, "f": nlp.f, "g": nlp.g}
