@@ -74,25 +74,28 @@ Result fields (one JSON object)::
 
 nosnoc's own output is redirected to stderr, so stdout carries exactly one JSON object. On
 failure that object is ``{"ok": false, "error": ..., "traceback": ...}``, exit status 1.
+That protocol and the result plumbing shared with ``nosnoc_runner.py`` live in
+``runner_common.py``.
 """
 
 from __future__ import annotations
 
-import argparse
-import json
 import math
-import os
-import platform
 import sys
 import time
-import traceback
-from enum import Enum
-from importlib.metadata import version
 from typing import Any
 
 import casadi as ca
 import nosnoc
 import numpy as np
+from runner_common import (
+    apply_options,
+    enum_member,
+    result_preamble,
+    serve,
+    theta_jump_times,
+    timing_fields,
+)
 
 SCHEMES = {
     "radau_iia": nosnoc.IrkSchemes.RADAU_IIA,
@@ -124,9 +127,6 @@ SPEC_DEFAULTS: dict[str, Any] = {
     "homotopy_update_rule": None,
     "max_iter_homotopy": None,
 }
-#: Threshold on the change of theta between consecutive finite elements that marks a switch
-#: (the value nosnoc uses in ``get_results_from_primal_vector``).
-SWITCH_THETA_JUMP = 0.1
 
 
 def normalize_spec(raw: dict[str, Any]) -> dict[str, Any]:
@@ -150,29 +150,6 @@ def normalize_spec(raw: dict[str, Any]) -> dict[str, Any]:
     if len(spec["x0"]) != 4 or len(spec["q_target"]) != 2:
         raise ValueError("spec['x0'] needs 4 entries and spec['q_target'] 2")
     return spec
-
-
-def _enum(enum_cls: Any, name: str) -> Any:
-    try:
-        return enum_cls[str(name).upper()]
-    except KeyError:
-        members = [m.name for m in enum_cls]
-        raise ValueError(f"{name!r} is not a {enum_cls.__name__}: {members}") from None
-
-
-def _jsonable(value: Any) -> Any:
-    """Convert enums, numpy scalars/arrays and non-finite floats to plain JSON values."""
-    if isinstance(value, Enum):
-        return value.name
-    if isinstance(value, dict):
-        return {str(k): _jsonable(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple, np.ndarray)):
-        return [_jsonable(v) for v in value]
-    if isinstance(value, np.generic):
-        value = value.item()
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    return value
 
 
 def build_model_and_ocp(spec: dict[str, Any]) -> tuple[nosnoc.NosnocModel, nosnoc.NosnocOcp]:
@@ -252,49 +229,13 @@ def make_opts(spec: dict[str, Any]) -> tuple[nosnoc.NosnocOpts, dict[str, Any], 
     }
     for key, enum_cls in overrides.items():
         if spec[key] is not None:
-            explicit[key] = _enum(enum_cls, spec[key])
+            explicit[key] = enum_member(enum_cls, spec[key])
     for key in ("rho_h", "sigma_0", "homotopy_update_slope"):
         if spec[key] is not None:
             explicit[key] = float(spec[key])
     if spec["max_iter_homotopy"] is not None:
         explicit["max_iter_homotopy"] = int(spec["max_iter_homotopy"])
-    for key, value in explicit.items():
-        setattr(opts, key, value)
-    return opts, {k: _jsonable(v) for k, v in explicit.items()}, notes
-
-
-def effective_settings(opts: nosnoc.NosnocOpts) -> dict[str, Any]:
-    """Option values in effect after ``opts.preprocess()`` (explicit ones and defaults)."""
-    keys = (
-        "pss_mode",
-        "irk_scheme",
-        "irk_representation",
-        "n_s",
-        "N_stages",
-        "N_finite_elements",
-        "terminal_time",
-        "use_fesd",
-        "cross_comp_mode",
-        "mpcc_mode",
-        "constraint_handling",
-        "step_equilibration",
-        "rho_h",
-        "gamma_h",
-        "use_upper_bound_h",
-        "equidistant_control_grid",
-        "comp_tol",
-        "sigma_0",
-        "sigma_N",
-        "homotopy_update_rule",
-        "homotopy_update_slope",
-        "max_iter_homotopy",
-        "initialization_strategy",
-        "do_polishing_step",
-        "print_level",
-    )
-    out = {k: _jsonable(getattr(opts, k)) for k in keys}
-    out["ipopt"] = {k: _jsonable(v) for k, v in opts.opts_casadi_nlp["ipopt"].items()}
-    return out
+    return opts, apply_options(opts, explicit), notes
 
 
 class NlpRecorder:
@@ -414,12 +355,7 @@ def switch_times(theta_list: list[np.ndarray], t_grid: np.ndarray) -> list[float
     ``theta_list`` is nosnoc's ``results["theta_list"]``: one entry per finite element, the
     theta of its last RK stage (``get_cont_algebraic_indices``).
     """
-    per_fe = [np.ravel(th) for th in theta_list]
-    return [
-        float(t_grid[k])
-        for k in range(1, len(per_fe))
-        if np.max(np.abs(per_fe[k] - per_fe[k - 1])) > SWITCH_THETA_JUMP
-    ]
+    return theta_jump_times(theta_list, t_grid)
 
 
 def run(spec: dict[str, Any]) -> dict[str, Any]:
@@ -463,21 +399,9 @@ def run(spec: dict[str, Any]) -> dict[str, Any]:
     if n_nlp != len(nlp_iter):
         notes.append(f"recorded {n_nlp} IPOPT calls but nosnoc lists {len(nlp_iter)}")
     terminal = x_bounds[-1][:2] - np.asarray(spec["q_target"], dtype=float)
-    best = min(solve_times)
     return {
-        "ok": True,
-        "spec": spec,
-        "nosnoc_version": version("nosnoc"),
-        "casadi_version": ca.__version__,
-        "numpy_version": np.__version__,
-        "python_version": platform.python_version(),
-        "settings_used": explicit,
-        "settings_effective": effective_settings(opts),
-        "notes": notes,
-        "build_time_s": build_time,
-        "solve_time_s": best,
-        "wall_time_s": best,
-        "solve_times_s": solve_times,
+        **result_preamble(spec, opts, explicit, notes, ("N_stages", "equidistant_control_grid")),
+        **timing_fields(build_time, solve_times),
         "first_call_total_s": build_time + solve_times[0],
         "status": results["status"],
         "nlp_solves": n_nlp,
@@ -506,35 +430,8 @@ def run(spec: dict[str, Any]) -> dict[str, Any]:
     }
 
 
-def _read_spec(argv: list[str] | None) -> dict[str, Any]:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--spec", help="JSON spec; read from stdin when omitted")
-    args = parser.parse_args(argv)
-    text = args.spec if args.spec is not None else sys.stdin.read()
-    spec = json.loads(text) if text.strip() else {}
-    if not isinstance(spec, dict):
-        raise ValueError("the spec must be a JSON object")
-    return spec
-
-
 def main(argv: list[str] | None = None) -> int:
-    # Route everything written to fd 1 (Python prints, C/C++ prints from casadi/IPOPT) to
-    # stderr; keep a private handle on the real stdout for the single JSON result.
-    sys.stdout.flush()
-    result_fd = os.dup(1)
-    os.dup2(2, 1)
-    sys.stdout = sys.stderr
-    status = 0
-    try:
-        result = run(normalize_spec(_read_spec(argv)))
-    except Exception as err:  # report any failure as JSON, too
-        result = {"ok": False, "error": f"{type(err).__name__}: {err}"}
-        result["traceback"] = traceback.format_exc()
-        status = 1
-    sys.stderr.flush()
-    with os.fdopen(result_fd, "w") as result_stream:
-        result_stream.write(json.dumps(_jsonable(result), allow_nan=False) + "\n")
-    return status
+    return serve(lambda raw: run(normalize_spec(raw)), argv, __doc__.splitlines()[0])
 
 
 if __name__ == "__main__":

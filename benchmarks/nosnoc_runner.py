@@ -51,26 +51,28 @@ Result fields (one JSON object)::
 
 nosnoc's own output (warnings, IPOPT messages, also C-level writes) is redirected to stderr,
 so stdout carries exactly one JSON object. On failure that object is
-``{"ok": false, "error": ..., "traceback": ...}`` and the exit status is 1.
+``{"ok": false, "error": ..., "traceback": ...}`` and the exit status is 1. That protocol
+and the result plumbing shared with ``nosnoc_ocp_runner.py`` live in ``runner_common.py``.
 """
 
 from __future__ import annotations
 
-import argparse
-import json
 import math
-import os
-import platform
 import sys
 import time
-import traceback
-from enum import Enum
-from importlib.metadata import version
 from typing import Any
 
 import casadi as ca
 import nosnoc
 import numpy as np
+from runner_common import (
+    apply_options,
+    enum_member,
+    result_preamble,
+    serve,
+    theta_jump_times,
+    timing_fields,
+)
 
 PROBLEMS = ("spiral", "sliding", "crossing")
 SCHEMES = {
@@ -94,9 +96,6 @@ SPEC_DEFAULTS: dict[str, Any] = {
     "mpcc_mode": None,
     "include_trajectory": False,
 }
-#: Threshold on the change of theta between consecutive finite elements that marks a switch
-#: (the same value nosnoc uses in ``get_results_from_primal_vector``).
-SWITCH_THETA_JUMP = 0.1
 #: A finite element shorter than this fraction of t_final / (n_steps * n_fe) is degenerate.
 DEGENERATE_H_RATIO = 1e-6
 
@@ -160,14 +159,6 @@ def exact_solution(problem: str, t: float) -> tuple[list[float], list[float]]:
     return [x_end], [t_switch]
 
 
-def _enum(enum_cls: Any, name: str) -> Any:
-    try:
-        return enum_cls[name.upper()]
-    except KeyError:
-        members = [m.name for m in enum_cls]
-        raise ValueError(f"{name!r} is not a {enum_cls.__name__}: {members}") from None
-
-
 def make_opts(spec: dict[str, Any]) -> tuple[nosnoc.NosnocOpts, dict[str, Any], list[str]]:
     """Create NosnocOpts for one integration step; return opts, explicit settings, notes."""
     opts = nosnoc.NosnocOpts()
@@ -199,73 +190,24 @@ def make_opts(spec: dict[str, Any]) -> tuple[nosnoc.NosnocOpts, dict[str, Any], 
             "object that is created but never raised); we keep EXACT constraint handling."
         )
     elif mode != "default":
-        explicit["step_equilibration"] = _enum(nosnoc.StepEquilibrationMode, mode)
+        explicit["step_equilibration"] = enum_member(nosnoc.StepEquilibrationMode, mode)
     if spec["sigma_0"] is not None:
         explicit["sigma_0"] = float(spec["sigma_0"])
     if spec["homotopy_update_slope"] is not None:
         explicit["homotopy_update_slope"] = float(spec["homotopy_update_slope"])
     if spec["homotopy_update_rule"] is not None:
-        explicit["homotopy_update_rule"] = _enum(
+        explicit["homotopy_update_rule"] = enum_member(
             nosnoc.HomotopyUpdateRule, spec["homotopy_update_rule"]
         )
     if spec["max_iter_homotopy"] is not None:
         explicit["max_iter_homotopy"] = int(spec["max_iter_homotopy"])
     if spec["cross_comp_mode"] is not None:
-        explicit["cross_comp_mode"] = _enum(
+        explicit["cross_comp_mode"] = enum_member(
             nosnoc.CrossComplementarityMode, spec["cross_comp_mode"]
         )
     if spec["mpcc_mode"] is not None:
-        explicit["mpcc_mode"] = _enum(nosnoc.MpccMode, spec["mpcc_mode"])
-    for key, value in explicit.items():
-        setattr(opts, key, value)
-    return opts, {k: _jsonable(v) for k, v in explicit.items()}, notes
-
-
-def effective_settings(opts: nosnoc.NosnocOpts) -> dict[str, Any]:
-    """Option values in effect after ``opts.preprocess()`` (explicit ones and defaults)."""
-    keys = (
-        "pss_mode",
-        "irk_scheme",
-        "irk_representation",
-        "n_s",
-        "N_finite_elements",
-        "terminal_time",
-        "use_fesd",
-        "cross_comp_mode",
-        "mpcc_mode",
-        "constraint_handling",
-        "step_equilibration",
-        "rho_h",
-        "gamma_h",
-        "use_upper_bound_h",
-        "comp_tol",
-        "sigma_0",
-        "sigma_N",
-        "homotopy_update_rule",
-        "homotopy_update_slope",
-        "max_iter_homotopy",
-        "initialization_strategy",
-        "do_polishing_step",
-        "print_level",
-    )
-    out = {k: _jsonable(getattr(opts, k)) for k in keys}
-    out["ipopt"] = {k: _jsonable(v) for k, v in opts.opts_casadi_nlp["ipopt"].items()}
-    return out
-
-
-def _jsonable(value: Any) -> Any:
-    """Convert enums, numpy scalars/arrays and non-finite floats to plain JSON values."""
-    if isinstance(value, Enum):
-        return value.name
-    if isinstance(value, dict):
-        return {str(k): _jsonable(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple, np.ndarray)):
-        return [_jsonable(v) for v in value]
-    if isinstance(value, np.generic):
-        value = value.item()
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    return value
+        explicit["mpcc_mode"] = enum_member(nosnoc.MpccMode, spec["mpcc_mode"])
+    return opts, apply_options(opts, explicit), notes
 
 
 class StepRecorder:
@@ -325,12 +267,7 @@ def detect_switch_times(theta_sim: list[list[np.ndarray]], t_grid: np.ndarray) -
     switches after the first element of a step, and misses switches at step boundaries, so
     we recompute them from theta at the last stage point of every finite element.
     """
-    thetas = [np.ravel(th) for step in theta_sim for th in step]
-    return [
-        float(t_grid[k])
-        for k in range(1, len(thetas))
-        if np.max(np.abs(thetas[k] - thetas[k - 1])) > SWITCH_THETA_JUMP
-    ]
+    return theta_jump_times((th for step in theta_sim for th in step), t_grid)
 
 
 def run(spec: dict[str, Any]) -> dict[str, Any]:
@@ -369,23 +306,12 @@ def run(spec: dict[str, Any]) -> dict[str, Any]:
         for s in summaries
     )
     out: dict[str, Any] = {
-        "ok": True,
-        "spec": spec,
-        "nosnoc_version": version("nosnoc"),
-        "casadi_version": ca.__version__,
-        "numpy_version": np.__version__,
-        "python_version": platform.python_version(),
-        "settings_used": explicit,
-        "settings_effective": effective_settings(opts),
-        "notes": notes,
+        **result_preamble(spec, opts, explicit, notes),
         "x_final": x_final.tolist(),
         "x_exact": x_exact,
         "error_inf": float(np.max(np.abs(x_final - np.asarray(x_exact)))),
         "t_end_reached": float(t_grid[-1]),
-        "build_time_s": build_time,
-        "solve_time_s": best,
-        "solve_times_s": solve_times,
-        "wall_time_s": best,
+        **timing_fields(build_time, solve_times),
         "total_time_s": build_time + best,
         "ms_per_step": 1e3 * best / spec["n_steps"],
         **counts,
@@ -403,35 +329,8 @@ def run(spec: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
-def _read_spec(argv: list[str] | None) -> dict[str, Any]:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--spec", help="JSON spec; read from stdin when omitted")
-    args = parser.parse_args(argv)
-    text = args.spec if args.spec is not None else sys.stdin.read()
-    spec = json.loads(text)
-    if not isinstance(spec, dict):
-        raise ValueError("the spec must be a JSON object")
-    return spec
-
-
 def main(argv: list[str] | None = None) -> int:
-    # Route everything written to fd 1 (Python prints, C/C++ prints from casadi/IPOPT) to
-    # stderr; keep a private handle on the real stdout for the single JSON result.
-    sys.stdout.flush()
-    result_fd = os.dup(1)
-    os.dup2(2, 1)
-    sys.stdout = sys.stderr
-    status = 0
-    try:
-        result = run(normalize_spec(_read_spec(argv)))
-    except Exception as err:  # report any failure as JSON, too
-        result = {"ok": False, "error": f"{type(err).__name__}: {err}"}
-        result["traceback"] = traceback.format_exc()
-        status = 1
-    sys.stderr.flush()
-    with os.fdopen(result_fd, "w") as result_stream:
-        result_stream.write(json.dumps(_jsonable(result), allow_nan=False) + "\n")
-    return status
+    return serve(lambda raw: run(normalize_spec(raw)), argv, __doc__.splitlines()[0])
 
 
 if __name__ == "__main__":

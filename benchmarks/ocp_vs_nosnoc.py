@@ -33,18 +33,15 @@ Usage::
                                        [--resim-refine K] [--check-refine K2]
 
 Set ``NOSNOC_PYTHON`` to an interpreter that already has nosnoc 0.2.0 to skip the venv.
-The report goes to stdout, progress messages to stderr.
+The report goes to stdout, progress messages to stderr. The report layout, environment
+details and CLI helpers shared with ``simulate_vs_nosnoc.py`` are in ``report.py``.
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 import math
-import os
-import platform
 import sys
-import textwrap
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -56,7 +53,22 @@ import numpy as np
 import fesd
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from nosnoc_venv import NosnocRunError, ensure_nosnoc_venv, run_nosnoc  # noqa: E402
+from nosnoc_venv import NosnocRunError, run_nosnoc  # noqa: E402
+from report import (  # noqa: E402
+    Table,
+    add_json_argument,
+    add_repeats_argument,
+    check_repeats,
+    environment,
+    fmt,
+    header_lines,
+    nosnoc_python,
+    notes_lines,
+    progress,
+    write_json,
+)
+
+PROG = "ocp_vs_nosnoc"
 
 DEFAULT_REPEATS = 3
 OCP_RUNNER = Path(__file__).resolve().parent / "nosnoc_ocp_runner.py"
@@ -81,6 +93,19 @@ RESIM_REFINE = 40
 CHECK_REFINE = 80
 #: The re-simulated terminal error counts as grid-converged when K and K2 agree this well.
 RESIM_AGREEMENT = 1e-9
+
+
+def problem_data() -> dict[str, Any]:
+    """The OCP data above as JSON values (sent to the nosnoc runner, written to --json)."""
+    return {
+        "t_final": T_FINAL,
+        "x0": X0.tolist(),
+        "q_target": Q_TARGET.tolist(),
+        "u_max": U_MAX,
+        "v_max": V_MAX,
+        "c_a": C_A,
+        "c_b": C_B,
+    }
 
 
 @dataclass(frozen=True)
@@ -291,13 +316,7 @@ def run_nosnoc_case(case: Case, config: str, label: str, repeats: int, python: P
         "n_stages": case.n_intervals,
         "comp_tol": COMP_TOL,
         "repeats": repeats,
-        "t_final": T_FINAL,
-        "x0": X0.tolist(),
-        "q_target": Q_TARGET.tolist(),
-        "u_max": U_MAX,
-        "v_max": V_MAX,
-        "c_a": C_A,
-        "c_b": C_B,
+        **problem_data(),
     }
     try:
         raw = run_nosnoc(spec, python, runner=OCP_RUNNER)
@@ -390,66 +409,20 @@ def add_resimulations(rows: list[Row], model: fesd.FilippovModel, refine: int, c
     for row in rows:
         if not row.u:
             continue
-        _progress(f"  re-simulating {row.package} {row.config} (x{refine})")
+        progress(PROG, f"  re-simulating {row.package} {row.config} (x{refine})")
         row.resim = resimulate(model, np.asarray(row.u), refine)
         if row.resim["ok"] and row.x_stage_boundaries:
             dev = np.asarray(row.x_stage_boundaries) - np.asarray(row.resim["x_stage_boundaries"])
             row.resim["max_dev_stage_boundaries"] = float(np.max(np.abs(dev)))
         if check:
-            _progress(f"  re-simulating {row.package} {row.config} (x{check}, check)")
+            progress(PROG, f"  re-simulating {row.package} {row.config} (x{check}, check)")
             row.resim_check = resimulate(model, np.asarray(row.u), check)
-
-
-# ----------------------------------------------------------------------------- environment
-
-
-def machine_info() -> dict[str, Any]:
-    info: dict[str, Any] = {
-        "nproc": os.cpu_count(),
-        "platform": platform.platform(),
-        "machine": platform.machine(),
-        "cpu": platform.processor() or "unknown",
-    }
-    if hasattr(os, "sched_getaffinity"):
-        info["nproc_available"] = len(os.sched_getaffinity(0))
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                info["cpu"] = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    if hasattr(os, "getloadavg"):
-        info["loadavg"] = [round(x, 2) for x in os.getloadavg()]
-    return info
-
-
-def environment(nosnoc_python: Path, cases: list[dict[str, Any]]) -> dict[str, Any]:
-    raw = next((r.details for c in cases for r in c["rows"] if r.package == "nosnoc" and r.ok), {})
-    return {
-        "fesd_version": fesd.__version__,
-        "casadi_version": ca.__version__,
-        "numpy_version": np.__version__,
-        "python_version": platform.python_version(),
-        "python_executable": sys.executable,
-        "nosnoc_version": raw.get("nosnoc_version", "unknown"),
-        "nosnoc_casadi_version": raw.get("casadi_version", "unknown"),
-        "nosnoc_numpy_version": raw.get("numpy_version", "unknown"),
-        "nosnoc_python_version": raw.get("python_version", "unknown"),
-        "nosnoc_python_executable": str(nosnoc_python),
-        "machine": machine_info(),
-        "date": time.strftime("%Y-%m-%d %H:%M:%S %Z"),
-    }
 
 
 # ----------------------------------------------------------------------------- report
 
 
-def _fmt(value: float | None, spec: str, missing: str = "n/a") -> str:
-    return missing if value is None else format(value, spec)
-
-
-COLUMNS = (
+TABLE = Table(
     ("package", "<", 6),
     ("configuration", "<", 25),
     ("wall s", ">", 7),
@@ -468,10 +441,6 @@ COLUMNS = (
 )
 
 
-def _line(cells: list[str]) -> str:
-    return "  ".join(format(c, f"{a}{w}") for c, (_, a, w) in zip(cells, COLUMNS, strict=True))
-
-
 def _resim_cell(resim: dict[str, Any]) -> str:
     if not resim:
         return "-"
@@ -488,21 +457,21 @@ def format_row(row: Row) -> str:
     cells = [
         row.package,
         row.config,
-        _fmt(row.wall_s, ".3f"),
-        _fmt(row.build_s, ".3f"),
-        _fmt(row.first_call_s, ".2f"),
-        _fmt(row.cost, ".5f"),
-        _fmt(row.comp_own, ".1e"),
-        _fmt(row.comp_min, ".1e"),
-        _fmt(row.violation, ".0e"),
+        fmt(row.wall_s, ".3f"),
+        fmt(row.build_s, ".3f"),
+        fmt(row.first_call_s, ".2f"),
+        fmt(row.cost, ".5f"),
+        fmt(row.comp_own, ".1e"),
+        fmt(row.comp_min, ".1e"),
+        fmt(row.violation, ".0e"),
         nlps,
-        _fmt(row.ipopt_iterations, "d"),
+        fmt(row.ipopt_iterations, "d"),
         _resim_cell(row.resim),
         _resim_cell(row.resim_check),
-        _fmt(row.resim.get("cost") if row.resim else None, ".5f"),
+        fmt(row.resim.get("cost") if row.resim else None, ".5f"),
         ratio,
     ]
-    return _line(cells)
+    return TABLE.line(cells)
 
 
 def _flags(row: Row) -> list[str]:
@@ -522,34 +491,23 @@ def _flags(row: Row) -> list[str]:
     return out
 
 
+def first_nosnoc_result(cases: list[dict[str, Any]]) -> dict[str, Any]:
+    """The raw result of the first successful nosnoc run, ``{}`` if there is none."""
+    return next((r.details for c in cases for r in c["rows"] if r.package == "nosnoc" and r.ok), {})
+
+
 def report(env: dict[str, Any], cases: list[dict[str, Any]], args: argparse.Namespace) -> str:
-    m = env["machine"]
-    nproc = f"{m['nproc']}" + (
-        f" ({m['nproc_available']} available)"
-        if m.get("nproc_available") not in (None, m["nproc"])
-        else ""
-    )
-    load = ", load avg " + "/".join(str(x) for x in m["loadavg"]) if m.get("loadavg") else ""
-    out = [
-        "fesd vs nosnoc_py: sliding-mode optimal control benchmark",
-        "=" * 57,
-        f"fesd    {env['fesd_version']:<8} casadi {env['casadi_version']:<7} "
-        f"numpy {env['numpy_version']:<7} python {env['python_version']}",
-        f"nosnoc  {env['nosnoc_version']:<8} casadi {env['nosnoc_casadi_version']:<7} "
-        f"numpy {env['nosnoc_numpy_version']:<7} python {env['nosnoc_python_version']}"
-        f"  ({env['nosnoc_python_executable']})",
-        f"machine nproc {nproc}, {m['cpu']}, {m['platform']}{load}",
-        f"timing  best of {args.repeats} repeat(s); {env['date']}",
+    title = "fesd vs nosnoc_py: sliding-mode optimal control benchmark"
+    out = header_lines(title, env, args.repeats, show_load=True)
+    out += [
         f"resim   fesd.simulate radau_iia n_s={RESIM_STAGES}, {RESIM_ELEMENTS} elements/step, "
         f"{args.resim_refine} (check: {args.check_refine or '-'}) steps per control interval",
         "",
     ]
-    header = _line([name for name, _, _ in COLUMNS])
     for c in cases:
         case = Case(**c["case"])
         out.append(f"{case.name}: {case.describe()}")
-        out.append(header)
-        out.append("-" * len(header))
+        out.extend(TABLE.header())
         out.extend(format_row(r) for r in c["rows"])
         for r in c["rows"]:
             out.extend(_flags(r))
@@ -562,7 +520,7 @@ def report(env: dict[str, Any], cases: list[dict[str, Any]], args: argparse.Name
                 valid = r.ok and c["rows"][0].ok
                 flag = "" if valid else "  (a run failed: not like-for-like)"
                 out.append(
-                    f"  {c['case']['name']:<13} nosnoc {r.config:<26} {_fmt(r.ratio, '.2f')}x{flag}"
+                    f"  {c['case']['name']:<13} nosnoc {r.config:<26} {fmt(r.ratio, '.2f')}x{flag}"
                 )
     out.append("")
     out.extend(controls_section(cases))
@@ -589,13 +547,12 @@ def controls_section(cases: list[dict[str, Any]]) -> list[str]:
 
 
 def notes(cases: list[dict[str, Any]], args: argparse.Namespace) -> list[str]:
-    raw = next((r.details for c in cases for r in c["rows"] if r.package == "nosnoc" and r.ok), {})
-    eff = raw.get("settings_effective", {})
+    eff = first_nosnoc_result(cases).get("settings_effective", {})
     nosnoc_homotopy = (
         f"sigma_0={eff.get('sigma_0')}, slope {eff.get('homotopy_update_slope')} "
         f"({eff.get('homotopy_update_rule')}), at most {eff.get('max_iter_homotopy')} NLPs, "
         f"cross complementarity {eff.get('cross_comp_mode')}, {eff.get('mpcc_mode')}, IPOPT "
-        f"tol {_fmt(eff.get('ipopt', {}).get('tol'), '.0e')}"
+        f"tol {fmt(eff.get('ipopt', {}).get('tol'), '.0e')}"
         if eff
         else "unknown (no successful nosnoc run)"
     )
@@ -689,38 +646,17 @@ def notes(cases: list[dict[str, Any]], args: argparse.Namespace) -> list[str]:
         "settings above, not tuned for speed. Timings are wall-clock on a shared machine and "
         "vary between runs.",
     ]
-    out = ["notes", "-----"]
-    for text in bullets:
-        out.extend(textwrap.wrap(text, width=92, initial_indent="* ", subsequent_indent="  "))
-    return out
+    return notes_lines(bullets)
 
 
 # ----------------------------------------------------------------------------- CLI
 
 
-def _progress(message: str) -> None:
-    print(f"[ocp_vs_nosnoc] {message}", file=sys.stderr, flush=True)
-
-
-def _jsonable(value: Any) -> Any:
-    if isinstance(value, Row):
-        return _jsonable(asdict(value))
-    if isinstance(value, dict):
-        return {str(k): _jsonable(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple, np.ndarray)):
-        return [_jsonable(v) for v in value]
-    if isinstance(value, np.generic):
-        value = value.item()
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    return value
-
-
 def run_case(case: Case, args: argparse.Namespace, python: Path) -> dict[str, Any]:
-    _progress(f"{case.name}: fesd ({args.repeats} repeats)")
+    progress(PROG, f"{case.name}: fesd ({args.repeats} repeats)")
     rows = [run_fesd(case, args.repeats)]
     for config, label in NOSNOC_CONFIGS:
-        _progress(f"{case.name}: nosnoc {label} ({args.repeats} repeats)")
+        progress(PROG, f"{case.name}: nosnoc {label} ({args.repeats} repeats)")
         rows.append(run_nosnoc_case(case, config, label, args.repeats, python))
     fesd_wall = rows[0].wall_s
     for row in rows[1:]:
@@ -736,11 +672,10 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         description="Solve the lecture's sliding-mode OCP with fesd and with nosnoc_py "
         "(yardstick) and print a side-by-side table.",
     )
-    parser.add_argument(
-        "--repeats",
-        type=int,
-        default=DEFAULT_REPEATS,
-        help=f"solves per run, the best time is reported (default {DEFAULT_REPEATS})",
+    add_repeats_argument(
+        parser,
+        DEFAULT_REPEATS,
+        f"solves per run, the best time is reported (default {DEFAULT_REPEATS})",
     )
     parser.add_argument(
         "--resim-refine",
@@ -755,10 +690,9 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         help=f"steps per control interval of the check re-simulation, 0 = skip "
         f"(default {CHECK_REFINE})",
     )
-    parser.add_argument("--json", type=Path, default=None, help="also write all results here")
+    add_json_argument(parser)
     args = parser.parse_args(argv)
-    if args.repeats < 1:
-        parser.error("--repeats must be >= 1")
+    check_repeats(parser, args.repeats)
     if args.resim_refine < 1 or args.check_refine < 0:
         parser.error("--resim-refine must be >= 1 and --check-refine >= 0")
     return args
@@ -766,14 +700,11 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
 
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
-    _progress("checking the nosnoc environment (first run creates it, which takes a while)")
-    try:
-        python = ensure_nosnoc_venv()
-    except NosnocRunError as err:
-        print(f"ocp_vs_nosnoc: no usable nosnoc environment: {err}", file=sys.stderr)
+    python = nosnoc_python(PROG)
+    if python is None:
         return 2
     cases = [run_case(case, args, python) for case in CASES]
-    env = environment(python, cases)
+    env = environment(python, first_nosnoc_result(cases))
     print(report(env, cases, args))
     if args.json is not None:
         payload = {
@@ -785,21 +716,10 @@ def main(argv: list[str] | None = None) -> int:
                 "refine": args.resim_refine,
                 "check_refine": args.check_refine,
             },
-            "problem": {
-                "t_final": T_FINAL,
-                "n_intervals": N_INTERVALS,
-                "x0": X0.tolist(),
-                "q_target": Q_TARGET.tolist(),
-                "u_max": U_MAX,
-                "v_max": V_MAX,
-                "c_a": C_A,
-                "c_b": C_B,
-                "comp_tol": COMP_TOL,
-            },
+            "problem": {**problem_data(), "n_intervals": N_INTERVALS, "comp_tol": COMP_TOL},
             "cases": cases,
         }
-        args.json.write_text(json.dumps(_jsonable(payload), indent=2, allow_nan=False) + "\n")
-        _progress(f"wrote {args.json}")
+        write_json(PROG, args.json, payload)
     return 0
 
 

@@ -25,24 +25,19 @@ Usage::
                                             [--cases spiral,sliding] [--json out.json]
 
 Set ``NOSNOC_PYTHON`` to an interpreter that already has nosnoc 0.2.0 to skip the venv.
-The report goes to stdout, progress messages to stderr.
+The report goes to stdout, progress messages to stderr. The report layout, environment
+details and CLI helpers shared with ``ocp_vs_nosnoc.py`` are in ``report.py``.
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 import math
-import os
-import platform
 import sys
-import textwrap
-import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-import casadi as ca
 import numpy as np
 
 import fesd
@@ -50,7 +45,22 @@ from fesd import DiscretizationOptions, HomotopyOptions
 from fesd.systems import Benchmark, system
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from nosnoc_venv import NosnocRunError, ensure_nosnoc_venv, run_nosnoc  # noqa: E402
+from nosnoc_venv import NosnocRunError, run_nosnoc  # noqa: E402
+from report import (  # noqa: E402
+    Table,
+    add_json_argument,
+    add_repeats_argument,
+    check_repeats,
+    environment,
+    fmt,
+    header_lines,
+    nosnoc_python,
+    notes_lines,
+    progress,
+    write_json,
+)
+
+PROG = "simulate_vs_nosnoc"
 
 DEFAULT_REPEATS = 5
 
@@ -246,11 +256,11 @@ def run_nosnoc_case(
 def run_case(case: Case, repeats: int, python: Path) -> dict[str, Any]:
     """All rows of one case plus the raw nosnoc results."""
     bench = system(case.problem)
-    _progress(f"{case.problem}: fesd ({repeats} repeats)")
+    progress(PROG, f"{case.problem}: fesd ({repeats} repeats)")
     rows = [run_fesd(case, bench, repeats)]
     raw_nosnoc: dict[str, Any] = {}
     for mode, label in NOSNOC_MODES:
-        _progress(f"{case.problem}: nosnoc {label} ({repeats} repeats)")
+        progress(PROG, f"{case.problem}: nosnoc {label} ({repeats} repeats)")
         row, raw = run_nosnoc_case(case, bench, mode, label, repeats, python)
         rows.append(row)
         raw_nosnoc[mode] = raw
@@ -271,54 +281,10 @@ def run_case(case: Case, repeats: int, python: Path) -> dict[str, Any]:
     }
 
 
-# ----------------------------------------------------------------------------- environment
-
-
-def machine_info() -> dict[str, Any]:
-    info: dict[str, Any] = {
-        "nproc": os.cpu_count(),
-        "platform": platform.platform(),
-        "machine": platform.machine(),
-        "cpu": platform.processor() or "unknown",
-    }
-    if hasattr(os, "sched_getaffinity"):
-        info["nproc_available"] = len(os.sched_getaffinity(0))
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                info["cpu"] = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    return info
-
-
-def environment(nosnoc_python: Path, cases: list[dict[str, Any]]) -> dict[str, Any]:
-    raw = next((r for c in cases for r in c["nosnoc_raw"].values() if r), None) or {}
-    return {
-        "fesd_version": fesd.__version__,
-        "casadi_version": ca.__version__,
-        "numpy_version": np.__version__,
-        "python_version": platform.python_version(),
-        "python_executable": sys.executable,
-        "nosnoc_version": raw.get("nosnoc_version", "unknown"),
-        "nosnoc_casadi_version": raw.get("casadi_version", "unknown"),
-        "nosnoc_numpy_version": raw.get("numpy_version", "unknown"),
-        "nosnoc_python_version": raw.get("python_version", "unknown"),
-        "nosnoc_python_executable": str(nosnoc_python),
-        "machine": machine_info(),
-        "date": time.strftime("%Y-%m-%d %H:%M:%S %Z"),
-    }
-
-
 # ----------------------------------------------------------------------------- report
 
 
-def _fmt(value: float | None, spec: str, missing: str = "n/a") -> str:
-    return missing if value is None else format(value, spec)
-
-
-COLUMNS = (
+TABLE = Table(
     ("package", "<", 6),
     ("step equilibration", "<", 25),
     ("ms/step", ">", 8),
@@ -332,10 +298,6 @@ COLUMNS = (
     ("max comp", ">", 8),
     ("nosnoc/fesd", ">", 11),
 )
-
-
-def _line(cells: list[str]) -> str:
-    return "  ".join(format(c, f"{a}{w}") for c, (_, a, w) in zip(cells, COLUMNS, strict=True))
 
 
 def format_row(row: Row, reference_mode: str) -> str:
@@ -352,46 +314,33 @@ def format_row(row: Row, reference_mode: str) -> str:
     cells = [
         row.package,
         row.mode,
-        _fmt(row.ms_per_step, ".2f"),
-        _fmt(row.build_ms, ".1f"),
-        _fmt(row.error_x, ".1e"),
-        _fmt(row.error_switch, ".1e", "none"),
+        fmt(row.ms_per_step, ".2f"),
+        fmt(row.build_ms, ".1f"),
+        fmt(row.error_x, ".1e"),
+        fmt(row.error_switch, ".1e", "none"),
         sw,
-        _fmt(row.calls_per_step, ".2f"),
-        _fmt(row.ipopt_iterations, "d"),
+        fmt(row.calls_per_step, ".2f"),
+        fmt(row.ipopt_iterations, "d"),
         failed,
-        _fmt(row.max_comp_residual, ".0e"),
+        fmt(row.max_comp_residual, ".0e"),
         ratio,
     ]
-    return _line(cells)
+    return TABLE.line(cells)
+
+
+def first_nosnoc_result(cases: list[dict[str, Any]]) -> dict[str, Any]:
+    """The raw result of the first successful nosnoc run, ``{}`` if there is none."""
+    return next((r for c in cases for r in c["nosnoc_raw"].values() if r), None) or {}
 
 
 def report(env: dict[str, Any], cases: list[dict[str, Any]], repeats: int) -> str:
-    m = env["machine"]
-    nproc = f"{m['nproc']}" + (
-        f" ({m['nproc_available']} available)"
-        if m.get("nproc_available") not in (None, m["nproc"])
-        else ""
-    )
-    out = [
-        "fesd vs nosnoc_py: FESD simulation benchmark",
-        "=" * 44,
-        f"fesd    {env['fesd_version']:<8} casadi {env['casadi_version']:<7} "
-        f"numpy {env['numpy_version']:<7} python {env['python_version']}",
-        f"nosnoc  {env['nosnoc_version']:<8} casadi {env['nosnoc_casadi_version']:<7} "
-        f"numpy {env['nosnoc_numpy_version']:<7} python {env['nosnoc_python_version']}"
-        f"  ({env['nosnoc_python_executable']})",
-        f"machine nproc {nproc}, {m['cpu']}, {m['platform']}",
-        f"timing  best of {repeats} repeat(s); {env['date']}",
-        "",
-    ]
-    header = _line([name for name, _, _ in COLUMNS])
+    out = header_lines("fesd vs nosnoc_py: FESD simulation benchmark", env, repeats)
+    out.append("")
     for c in cases:
         case = Case(**c["case"])
         exact_sw = ", ".join(f"{t:.6g}" for t in c["switch_times_exact"]) or "none"
         out.append(f"{case.problem}: {case.describe(c['t_final'])}; exact switch at t = {exact_sw}")
-        out.append(header)
-        out.append("-" * len(header))
+        out.extend(TABLE.header())
         out.extend(format_row(r, RATIO_MODE) for r in c["rows"])
         for r in c["rows"]:
             if not r.ok:
@@ -404,7 +353,7 @@ def report(env: dict[str, Any], cases: list[dict[str, Any]], repeats: int) -> st
     ratios = []
     for c in cases:
         flag = "" if c["ratio_valid"] else "  (a run failed: not a like-for-like ratio)"
-        out.append(f"  {c['case']['problem']:<9} {_fmt(c['ratio'], '.1f')}x{flag}")
+        out.append(f"  {c['case']['problem']:<9} {fmt(c['ratio'], '.1f')}x{flag}")
         if c["ratio"] and c["ratio_valid"]:
             ratios.append(c["ratio"])
     if len(ratios) > 1:
@@ -417,8 +366,7 @@ def report(env: dict[str, Any], cases: list[dict[str, Any]], repeats: int) -> st
 
 def notes(cases: list[dict[str, Any]], repeats: int) -> list[str]:
     d, h = DiscretizationOptions(), HomotopyOptions()
-    raw = next((r for c in cases for r in c["nosnoc_raw"].values() if r), None) or {}
-    eff = raw.get("settings_effective", {})
+    eff = first_nosnoc_result(cases).get("settings_effective", {})
     nosnoc_homotopy = (
         f"sigma_0={eff.get('sigma_0')}, slope {eff.get('homotopy_update_slope')} "
         f"({eff.get('homotopy_update_rule')}), max {eff.get('max_iter_homotopy')} NLPs, "
@@ -456,31 +404,10 @@ def notes(cases: list[dict[str, Any]], repeats: int) -> list[str]:
         "timed inside that process by the same rule. The runs are sequential, never "
         "concurrent; timings are wall-clock on this machine and vary between runs.",
     ]
-    out = ["notes", "-----"]
-    for text in bullets:
-        out.extend(textwrap.wrap(text, width=92, initial_indent="* ", subsequent_indent="  "))
-    return out
+    return notes_lines(bullets)
 
 
 # ----------------------------------------------------------------------------- CLI
-
-
-def _progress(message: str) -> None:
-    print(f"[simulate_vs_nosnoc] {message}", file=sys.stderr, flush=True)
-
-
-def _jsonable(value: Any) -> Any:
-    if isinstance(value, Row):
-        return _jsonable(asdict(value))
-    if isinstance(value, dict):
-        return {str(k): _jsonable(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple, np.ndarray)):
-        return [_jsonable(v) for v in value]
-    if isinstance(value, np.generic):
-        value = value.item()
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    return value
 
 
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
@@ -488,11 +415,10 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         description="Simulate the spiral, sliding and crossing examples with fesd and with "
         "nosnoc_py (yardstick) and print a side-by-side table.",
     )
-    parser.add_argument(
-        "--repeats",
-        type=int,
-        default=None,
-        help=f"repeats of each simulation, best time is reported (default {DEFAULT_REPEATS}, "
+    add_repeats_argument(
+        parser,
+        None,
+        f"repeats of each simulation, best time is reported (default {DEFAULT_REPEATS}, "
         "1 with --quick)",
     )
     parser.add_argument(
@@ -506,12 +432,11 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         default=None,
         help="comma-separated subset of " + ",".join(CASES) + " (default: all)",
     )
-    parser.add_argument("--json", type=Path, default=None, help="also write all results here")
+    add_json_argument(parser)
     args = parser.parse_args(argv)
     if args.repeats is None:
         args.repeats = 1 if args.quick else DEFAULT_REPEATS
-    if args.repeats < 1:
-        parser.error("--repeats must be >= 1")
+    check_repeats(parser, args.repeats)
     if args.cases is None:
         args.cases = list(QUICK_CASES) if args.quick else list(CASES)
     else:
@@ -524,19 +449,15 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
 
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
-    _progress("checking the nosnoc environment (first run creates it, which takes a while)")
-    try:
-        python = ensure_nosnoc_venv()
-    except NosnocRunError as err:
-        print(f"simulate_vs_nosnoc: no usable nosnoc environment: {err}", file=sys.stderr)
+    python = nosnoc_python(PROG)
+    if python is None:
         return 2
     cases = [run_case(CASES[name], args.repeats, python) for name in args.cases]
-    env = environment(python, cases)
+    env = environment(python, first_nosnoc_result(cases))
     print(report(env, cases, args.repeats))
     if args.json is not None:
         payload = {"environment": env, "repeats": args.repeats, "cases": cases}
-        args.json.write_text(json.dumps(_jsonable(payload), indent=2, allow_nan=False) + "\n")
-        _progress(f"wrote {args.json}")
+        write_json(PROG, args.json, payload)
     return 0
 
 
