@@ -354,6 +354,7 @@ def compare_sliding_mode(
                 "message": message,
                 "nlp_solves": res.nlp_solves,
                 "polished": res.polished,
+                "branch_solves": res.branch_solves,
                 "result": res,
                 "simulation": sim,
                 "options": {**effective, "refine": refine},
@@ -378,7 +379,7 @@ def format_table(rows: Sequence[dict]) -> str:
         ("", "are applied to an accurate fine-grid simulation"),
         ("", f"({resim})"),
         ("solve time", "wall clock of Ocp.solve (homotopy and branch NLP)"),
-        ("NLPs", "relaxed NLPs of the homotopy (+1: the final branch NLP)"),
+        ("NLPs", "relaxed NLPs of the homotopy + branch NLP attempts (exact, final)"),
         ("switch times", "of the discrete solution: where its active set changes"),
     ]
     cols = ("method", "status", "cost", "terminal error", "solve time", "NLPs", "switch times")
@@ -392,7 +393,7 @@ def format_table(rows: Sequence[dict]) -> str:
                 f"{row['cost']:.8f}",
                 "-" if math.isnan(err) else f"{err:.2e}",
                 f"{row['cpu_time']:.2f} s",
-                f"{row['nlp_solves']}+1" if row["polished"] else str(row["nlp_solves"]),
+                f"{row['nlp_solves']}+{row['branch_solves']}",
                 " ".join(f"{t:.4f}" for t in row["switch_times"]) or "-",
             )
         )
