@@ -480,14 +480,14 @@ class _Transcription:
             cost = cost + iv.quadrature(lambda x, u: lagrange(x, u, p_model), tab.b)
             for e in iv.elements:
                 for st in e.stages:
-                    _set_bounds(reg, st.x, x_lb, x_ub)
+                    reg.set_bounds(st.x, x_lb, x_ub)
                     if everywhere:
                         for expr, lb, ub in rows["path"]:
                             b.bound(_subst(expr, ocp, st.x, u_k, p_model, T_sub), lb, ub)
-                _set_bounds(reg, e.x_end, x_lb, x_ub)
+                reg.set_bounds(e.x_end, x_lb, x_ub)
             x_k, start = iv.x_end, iv.end
         x_N, u_last = x_k, us[-1]
-        _set_bounds(reg, x0, x_lb, x_ub)
+        reg.set_bounds(x0, x_lb, x_ub)
         for expr, lb, ub in rows["t0"]:
             b.bound(_subst(expr, ocp, x0, us[0], p_model, T_sub), lb, ub)
         for expr, lb, ub in rows["tf"]:
@@ -769,10 +769,6 @@ class _Transcription:
             solve_time=time.perf_counter() - t_start,
             w=w,
         )
-
-
-def _set_bounds(reg, sym: ca.SX, lb: np.ndarray, ub: np.ndarray) -> None:
-    reg.set_bounds(sym, lb, ub)
 
 
 def _subst(expr: ca.SX, ocp: Ocp, x: ca.SX, u: ca.SX, p: ca.SX, T: ca.SX) -> ca.SX:
