@@ -97,21 +97,20 @@ class StepProblem:
         self.reformulation = StewartReformulation(model)
         b = ProblemBuilder()
         params = b.parameters
-        self._x0 = params.add("x0", model.n_x)
+        x0 = params.add("x0", model.n_x)
         start = BoundaryPoint(
             alg={
                 s.name: params.add(f"start.{s.name}", s.size)
                 for s in self.reformulation.point_layout()
             }
         )
-        self._start = start
         u = params.add("u", model.n_u)
         p = params.add("p", model.n_p)
         self.interval: Interval = build_interval(
             b,
             self.reformulation,
             discretization,
-            x_start=self._x0,
+            x_start=x0,
             u=u,
             p=p,
             length=step_length,
