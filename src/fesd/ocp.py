@@ -36,7 +36,7 @@ from fesd.discretization.builder import EXACT, MAIN
 from fesd.discretization.element import add_point_variables
 from fesd.discretization.options import check_choice, split_options
 from fesd.model import FilippovModel, as_column
-from fesd.mpcc import BranchNlp, HomotopyOptions, HomotopySolver, Mpcc
+from fesd.mpcc import BranchNlp, HomotopyOptions, HomotopySolver, Mpcc, branch_of
 from fesd.numeric import NumericFunction
 from fesd.reformulation import SmoothedReformulation, StewartReformulation
 from fesd.results import OcpResult, active_sets, switch_times_of
@@ -682,9 +682,9 @@ class _Transcription:
         return self._result(w, p, status, message, tuple(stats), polished, t_start)
 
     def _finish(self, w: np.ndarray, p: np.ndarray, options: HomotopyOptions):
-        self._branch_solves += 1
         """The branch NLP's solution, if it is exactly complementary, feasible and
         not worse than the relaxed point (a worse one means a wrong branch); else None."""
+        self._branch_solves += 1
         w_pol, ipopt_status, _ = self._branch_nlp(w, p, options)
         exact = self.mpcc_exact
         f_relaxed, f_branch = exact.objective_value(w, p), exact.objective_value(w_pol, p)
@@ -711,9 +711,7 @@ class _Transcription:
         return self._branch[1]
 
     def _branch_nlp(self, w: np.ndarray, p: np.ndarray, options: HomotopyOptions):
-        mpcc = self.mpcc_relaxed
-        G, H = mpcc.complementarity_values(w, p)
-        mask = (G <= H).astype(float)
+        mask = branch_of(self.mpcc_relaxed, w, p)
         branch = self._branch_solver(options)
         if not self._step_eq:
             return branch.solve(w, p, mask)

@@ -210,30 +210,6 @@ class StepProblem:
         w[self._idx_h] = self.step_length / self.options.n_elements if h is None else h
         return w
 
-    def algebraics_for(
-        self, x: np.ndarray, p: np.ndarray, active: list[frozenset[int]]
-    ) -> dict[str, np.ndarray]:
-        """Stage algebraics at ``x`` for given active regions (one set per subsystem).
-
-        Weights are spread evenly over each active set; multipliers of
-        active regions are zero, the others follow from the state.
-        """
-        values = self.reformulation.point_values(x, p)
-        lam = values["lam"].copy()
-        theta = np.zeros_like(lam)
-        mu = values["mu"].copy()
-        g = lam + np.repeat(mu, [s.n_f for s in self.model.subsystems])
-        offset = 0
-        for k, (sub, regions) in enumerate(zip(self.model.subsystems, active, strict=True)):
-            idx = offset + np.array(sorted(regions), dtype=int)
-            sl = slice(offset, offset + sub.n_f)
-            theta[idx] = 1.0 / len(idx)
-            mu[k] = g[idx].min()
-            lam[sl] = np.maximum(g[sl] - mu[k], 0.0)
-            lam[idx] = 0.0
-            offset += sub.n_f
-        return {"theta": theta, "lam": lam, "mu": mu}
-
     def active_regions(self, theta: np.ndarray) -> list[frozenset[int]]:
         """Active regions per subsystem from one stage's weights."""
         out, offset = [], 0
@@ -280,14 +256,14 @@ class StepProblem:
             return []  # no clear single switch: leave it to the homotopy
         k = changed[0]
         t_switch = self._switch_time_estimate(out, lam_min < -tol, theta_min < -tol)
-        before = self.algebraics_for(x, p, active)
+        before = self.reformulation.stage_guess(x, p, active)
         n_fe, hbar = self.options.n_elements, self.step_length / self.options.n_elements
         lo, hi = (1 - self.options.gamma_h) * hbar, (1 + self.options.gamma_h) * hbar
         candidates = []
         for new in new_sets[0]:
             sets = list(active)
             sets[k] = new
-            after = self.algebraics_for(x, p, sets)
+            after = self.reformulation.stage_guess(x, p, sets)
             for boundary in range(n_fe):
                 # Elements before the switch share t_switch, those after the rest.
                 t_s = t_switch if boundary > 0 else 0.0
@@ -302,11 +278,10 @@ class StepProblem:
         self, out: dict[str, np.ndarray], entering: np.ndarray, leaving: np.ndarray
     ) -> float:
         """First time (from stage values, linear interpolation) a sign goes wrong."""
+        hbar = self.step_length / self.options.n_elements
+        # Stage times of the (equidistant) failed prediction.
         c = np.asarray(self.options.tableau.c)
-        t = (
-            np.arange(self.options.n_elements)[:, None] * self.step_length / self.options.n_elements
-            + c[None, :] * self.step_length / self.options.n_elements
-        ).ravel()
+        t = ((np.arange(self.options.n_elements)[:, None] + c[None, :]) * hbar).ravel()
         signal = np.minimum(
             np.where(entering, out["lam"], np.inf).min(axis=1),
             np.where(leaving, out["theta"], np.inf).min(axis=1),
@@ -319,10 +294,6 @@ class StepProblem:
             return float(t[0])
         t0, t1, s0, s1 = t[i - 1], t[i], signal[i - 1], signal[i]
         return float(t0 + (t1 - t0) * s0 / (s0 - s1)) if s0 > s1 else float(t1)
-
-    def initial_algebraics(self, x0: np.ndarray, p: np.ndarray) -> dict[str, np.ndarray]:
-        """Stage algebraics at ``x0`` with the regions of smallest indicator active."""
-        return self.reformulation.stage_guess(x0, p)
 
     def param_slice(self, name: str) -> slice:
         return self._param_slices[name]
@@ -433,7 +404,7 @@ def _run(
     n_steps = u.shape[0]
     t_start = time.perf_counter()
     x = x0
-    alg = problem.initial_algebraics(x0, p)
+    alg = problem.reformulation.stage_guess(x0, p)
     pieces: list[dict[str, np.ndarray]] = []
     stats: list[StepStats] = []
     status, message = "success", f"{n_steps} steps"

@@ -23,7 +23,7 @@ import scipy.sparse.linalg as spla
 from fesd.mpcc.problem import Mpcc
 from fesd.numeric import NumericFunction
 
-__all__ = ["BranchNewton", "BranchNlp", "BranchSolution", "separable_support"]
+__all__ = ["BranchNewton", "BranchNlp", "BranchSolution", "branch_of", "separable_support"]
 
 # Branch systems with up to this many unknowns use dense linear algebra:
 # faster than sparse factorisations there, and below the sizes at which
@@ -42,6 +42,12 @@ class BranchSolution:
     residual: float
     sign_violation: float
     message: str
+
+
+def branch_of(mpcc: Mpcc, w: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """The branch a point suggests: 1 where ``G_i`` is the smaller side (taken as zero)."""
+    G, H = mpcc.complementarity_values(w, p)
+    return (G <= H).astype(float)
 
 
 def separable_support(mpcc: Mpcc, side: ca.SX) -> list[list[int] | None]:
@@ -234,7 +240,6 @@ class BranchNewton:
             ca.Function("branch", [mpcc.w, mpcc.p, mask], [r, J, g_ineq, mpcc.G, mpcc.H]),
             sparse=() if mpcc.n_w <= _DENSE_MAX else (1,),
         )
-        self._pairs = NumericFunction(ca.Function("pairs", [mpcc.w, mpcc.p], [mpcc.G, mpcc.H]))
         self._free_default = mpcc.lbw < mpcc.ubw
         self._rhs = np.concatenate([self._eq_rhs, np.zeros(int(r.numel()) - eq.size)])
 
@@ -266,9 +271,7 @@ class BranchNewton:
         return ca.vertcat(*rows) if rows else ca.SX(0, 1)
 
     def mask_from(self, w: np.ndarray, p: np.ndarray) -> np.ndarray:
-        """The branch a point suggests: in each pair the smaller side is the zero side."""
-        G, H = self._pairs(w, p)
-        return (G <= H).astype(float)
+        return branch_of(self.mpcc, w, p)
 
     def solve(
         self,

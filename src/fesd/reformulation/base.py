@@ -91,8 +91,11 @@ class Reformulation(ABC):
         the boundary between the backward and the forward element.
         """
 
-    def stage_guess(self, x: np.ndarray, p: np.ndarray) -> dict[str, np.ndarray]:
-        """A consistent guess of the stage algebraics at a known state."""
+    def stage_guess(
+        self, x: np.ndarray, p: np.ndarray, active: list[frozenset[int]] | None = None
+    ) -> dict[str, np.ndarray]:
+        """A consistent guess of the stage algebraics at a known state, optionally
+        with given active regions (one set per subsystem)."""
         return {}
 
     @abstractmethod

@@ -123,16 +123,31 @@ class StewartReformulation(Reformulation):
             lam[sl] = g[sl] - mu[k]
         return {"lam": lam, "mu": mu}
 
-    def stage_guess(self, x: np.ndarray, p: np.ndarray) -> dict[str, np.ndarray]:
-        """Multipliers of ``x``, weights spread over the regions of smallest indicator."""
-        values = self.point_values(x, p)
-        lam = values["lam"]
-        theta = np.zeros_like(lam)
+    def stage_guess(
+        self, x: np.ndarray, p: np.ndarray, active: list[frozenset[int]] | None = None
+    ) -> dict[str, np.ndarray]:
+        """Stage algebraics at ``x`` with the given regions active (one set per subsystem).
+
+        Weights are spread evenly over each active set; multipliers of active
+        regions are zero, the others follow from the indicator ``g(x)``. By
+        default the regions of smallest indicator are active.
+        """
+        (g,) = self._g_numeric(x, p)
+        theta, lam = np.zeros_like(g), np.zeros_like(g)
+        mu = np.empty(self._n_sub)
         for k in range(self._n_sub):
-            sl = slice(int(self._offsets[k]), int(self._offsets[k + 1]))
-            active = lam[sl] <= 1e-12 * max(1.0, float(np.abs(lam[sl]).max()))
-            theta[sl] = active / active.sum()
-        return {"theta": theta, **values}
+            lo, hi = int(self._offsets[k]), int(self._offsets[k + 1])
+            g_k = g[lo:hi]
+            if active is None:
+                spread = g_k - g_k.min()
+                idx = np.flatnonzero(spread <= 1e-12 * max(1.0, float(spread.max())))
+            else:
+                idx = np.array(sorted(active[k]), dtype=int)
+            theta[lo + idx] = 1.0 / len(idx)
+            mu[k] = g_k[idx].min()
+            lam[lo:hi] = np.maximum(g_k - mu[k], 0.0)
+            lam[lo + idx] = 0.0
+        return {"theta": theta, "lam": lam, "mu": mu}
 
     def switch_indicator(
         self,
