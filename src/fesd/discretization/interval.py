@@ -140,12 +140,12 @@ def _step_equilibration(
         # Normalised by hbar so that rho_h means the same for every step size.
         builder.add_cost(rho * sum(((e.h - hbar) / hbar) ** 2 for e in elements))
         return ()
+    dhs = [(elements[n].h - elements[n - 1].h) / hbar for n in range(1, len(elements))]
+    if mode == "heuristic_diff":
+        builder.add_cost(rho * sum(dh**2 for dh in dhs))
+        return ()
     sums = [_element_sums(reformulation, e) for e in elements]
-    for n in range(1, len(elements)):
-        dh = (elements[n].h - elements[n - 1].h) / hbar
-        if mode == "heuristic_diff":
-            builder.add_cost(rho * dh**2)
-            continue
+    for n, dh in enumerate(dhs, start=1):
         (back_stage, back_point), (fwd_stage, fwd_point) = sums[n - 1], sums[n]
         upsilon = reformulation.switch_indicator(back_stage, back_point, fwd_stage, fwd_point)
         eta = _product(upsilon)
