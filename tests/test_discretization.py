@@ -74,9 +74,12 @@ def test_fesd_has_free_steps_summing_to_the_length() -> None:
     idx = reg.index(iv.step_sizes()).ravel()
     np.testing.assert_allclose(reg.lbw[idx], 0.125)
     np.testing.assert_allclose(reg.ubw[idx], 0.375)
-    # Exact step equilibration: one eta * dh row per interior boundary, kept apart.
+    # Exact step equilibration: one eta * dh row per interior boundary, kept apart;
+    # so is the exit condition, one row per region and interior boundary.
     assert len(iv.step_equilibration) == 3
-    assert b.g((MAIN, EXACT)).numel() - b.g((MAIN,)).numel() == 3
+    assert [c.element for c in iv.exits] == [1, 2, 3]
+    n_theta = int(iv.exits[0].xi.numel())
+    assert b.g((MAIN, EXACT)).numel() - b.g((MAIN,)).numel() == 3 + 3 * n_theta
 
 
 def test_time_stepping_fixes_steps_and_pairs_stagewise() -> None:

@@ -149,6 +149,21 @@ class ButcherTableau:
         """Whether the last node is the right end point, ``c[-1] == 1`` (within 1e-14)."""
         return bool(abs(float(self.c[-1]) - 1.0) <= _PROPERTY_TOL)
 
+    @property
+    def end_weights(self) -> np.ndarray:
+        """Weights ``w`` with ``z(1) = sum_i w_i z_i`` for stage values ``z_i``, shape ``(n_s,)``.
+
+        The right end value of a quantity known at the stages: the last stage
+        itself when ``c[-1] == 1``, else the interpolating polynomial through
+        the stage nodes evaluated at 1 (Gauss--Legendre). Used for the Filippov
+        weights at an element's right end.
+        """
+        if self.c_end_is_one:
+            return np.eye(self.n_stages)[-1]
+        if np.unique(self.c).size != self.n_stages:
+            raise ValueError(f"{self.name}: stage nodes must be distinct to interpolate")
+        return _lagrange_matrix(self.c, np.ones(1))[0]
+
     def __repr__(self) -> str:
         return f"ButcherTableau(name={self.name!r}, n_stages={self.n_stages}, order={self.order})"
 

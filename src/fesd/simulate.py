@@ -38,6 +38,10 @@ from fesd.results import ACTIVE_THRESHOLD, SimResult, StepStats, active_sets, sw
 
 __all__ = ["SimulationOptions", "StepProblem", "simulate"]
 
+#: What a step's exit conditions need to know of the previous step's last
+#: element (fields of `BoundaryPoint`).
+_BEFORE = ("side_end", "side_sum", "point_sum")
+
 
 @dataclass(frozen=True)
 class SimulationOptions:
@@ -98,11 +102,16 @@ class StepProblem:
         b = ProblemBuilder()
         params = b.parameters
         x0 = params.add("x0", model.n_x)
+        stage_alg = {s.name: ca.SX.sym(s.name, s.size) for s in self.reformulation.stage_layout()}
+        n_side = int(self.reformulation.stage_side(stage_alg).numel())
+        # The previous step's last element, seen from this step's start: its
+        # weights at the boundary and their stage sum (exit conditions).
         start = BoundaryPoint(
             alg={
                 s.name: params.add(f"start.{s.name}", s.size)
                 for s in self.reformulation.point_layout()
-            }
+            },
+            **{name: params.add(f"start.{name}", n_side) for name in _BEFORE},
         )
         u = params.add("u", model.n_u)
         p = params.add("p", model.n_p)
@@ -131,6 +140,8 @@ class StepProblem:
             max_iter=simulation.newton_max_iter,
         )
         iv = self.interval
+        last = iv.elements[-1].end
+        no_side = ca.SX.zeros(n_side)
         self._readout = NumericFunction(
             ca.Function(
                 "readout",
@@ -142,6 +153,7 @@ class StepProblem:
                     iv.stage_block("theta"),
                     iv.stage_block("lam"),
                     iv.stage_block("mu"),
+                    *[no_side if last is None else getattr(last, name) for name in _BEFORE],
                 ],
             ),
             keep_shape=True,
@@ -172,16 +184,31 @@ class StepProblem:
         self._param_slices = {
             name: params.slice_of(name)
             for name in ["x0", "u", "p"]
+            + [f"start.{name}" for name in _BEFORE]
             + [f"start.{s.name}" for s in self.reformulation.point_layout()]
         }
         self._n_p = len(b.parameters.p0)
 
-    def parameters(self, x0: np.ndarray, u: np.ndarray, p: np.ndarray) -> np.ndarray:
-        """Parameter vector of a step starting at ``x0``."""
+    def parameters(
+        self,
+        x0: np.ndarray,
+        u: np.ndarray,
+        p: np.ndarray,
+        before: dict[str, np.ndarray] | None = None,
+    ) -> np.ndarray:
+        """Parameter vector of a step starting at ``x0``.
+
+        ``before``: the previous step's last element as seen by this step's
+        exit conditions (`readout` entries named in ``_BEFORE``); ``None`` at
+        the initial time, where nothing precedes the step.
+        """
         out = np.zeros(self._n_p)
         out[self._param_slices["x0"]] = x0
         out[self._param_slices["u"]] = u
         out[self._param_slices["p"]] = p
+        if before is not None:
+            for name in _BEFORE:
+                out[self._param_slices[f"start.{name}"]] = before[name]
         for name, value in self.reformulation.point_values(x0, p).items():
             out[self._param_slices[f"start.{name}"]] = value
         return out
@@ -303,8 +330,10 @@ class StepProblem:
         return w[self._idx_stage_alg[-1]["theta"][-1]]
 
     def readout(self, w: np.ndarray, pvec: np.ndarray) -> dict[str, np.ndarray]:
-        xb, h, xs, th, lam, mu = self._readout(w, pvec)
-        return {"x": xb, "h": h.ravel(), "x_stages": xs, "theta": th, "lam": lam, "mu": mu}
+        xb, h, xs, th, lam, mu, *before = self._readout(w, pvec)
+        out = {"x": xb, "h": h.ravel(), "x_stages": xs, "theta": th, "lam": lam, "mu": mu}
+        out.update({name: v.ravel() for name, v in zip(_BEFORE, before, strict=True)})
+        return out
 
 
 def _as_vector(value, n: int, name: str) -> np.ndarray:
@@ -409,13 +438,14 @@ def _run(
     stats: list[StepStats] = []
     status, message = "success", f"{n_steps} steps"
     t_now = 0.0
+    before = None
     for k in range(n_steps):
         if time.perf_counter() - t_start > opts.total_time_limit:
             limit = opts.total_time_limit
             status, message = "failed", f"time limit of {limit} s reached at step {k}"
             break
         step_t0 = time.perf_counter()
-        pvec = problem.parameters(x, u[k], p)
+        pvec = problem.parameters(x, u[k], p, before)
         w_guess = problem.guess(x, alg)
         w, step_stat = _solve_step(problem, k, t_now, w_guess, pvec)
         step_stat = StepStats(**{**step_stat, "cpu_time": time.perf_counter() - step_t0})
@@ -426,6 +456,7 @@ def _run(
         out = problem.readout(w, pvec)
         pieces.append(out)
         x = out["x"][-1]
+        before = {name: out[name] for name in _BEFORE}
         # Carry the last weights over; multipliers follow from the state exactly.
         alg = {"theta": out["theta"][-1], **problem.reformulation.point_values(x, p)}
         t_now += float(out["h"].sum())

@@ -7,7 +7,13 @@ from fesd.discretization.options import (
     STEP_EQUILIBRATION_MODES,
     DiscretizationOptions,
 )
-from fesd.discretization.variables import BoundaryPoint, Element, Interval, StagePoint
+from fesd.discretization.variables import (
+    BoundaryPoint,
+    Element,
+    ExitCondition,
+    Interval,
+    StagePoint,
+)
 
 __all__ = [
     "CROSS_COMP_MODES",
@@ -15,6 +21,7 @@ __all__ = [
     "BoundaryPoint",
     "DiscretizationOptions",
     "Element",
+    "ExitCondition",
     "Interval",
     "ProblemBuilder",
     "StagePoint",

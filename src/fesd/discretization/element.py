@@ -89,12 +89,26 @@ def build_element(
     end: BoundaryPoint | None
     if boundary_point is None:
         end = None
-    elif boundary_point:
-        alg_end = add_point_variables(builder, reformulation.point_layout(), f"{label}.end")
-        builder.equal(reformulation.point_conditions(x_end, p, alg_end))
-        end = BoundaryPoint(alg=alg_end)
     else:
-        end = BoundaryPoint(alg=stages[-1].alg)
+        sides = [reformulation.stage_side(s.alg) for s in stages]
+        side_end = sum(
+            (float(w) * side for w, side in zip(tab.end_weights, sides, strict=True) if w != 0.0),
+            ca.SX.zeros(sides[0].shape),
+        )
+        points = [start.alg] if start is not None else []
+        points += [s.alg for s in stages]
+        if boundary_point:
+            alg_end = add_point_variables(builder, reformulation.point_layout(), f"{label}.end")
+            builder.equal(reformulation.point_conditions(x_end, p, alg_end))
+            points.append(alg_end)
+        else:
+            alg_end = stages[-1].alg
+        end = BoundaryPoint(
+            alg=alg_end,
+            side_end=side_end,
+            side_sum=sum(sides),
+            point_sum=sum(reformulation.point_side(a) for a in points),
+        )
 
     return Element(
         h=h,

@@ -14,7 +14,7 @@ import casadi as ca
 from fesd.discretization.builder import EXACT, ProblemBuilder
 from fesd.discretization.element import build_element
 from fesd.discretization.options import DiscretizationOptions
-from fesd.discretization.variables import BoundaryPoint, Element, Interval
+from fesd.discretization.variables import BoundaryPoint, Element, ExitCondition, Interval
 from fesd.reformulation.base import Reformulation
 
 __all__ = ["build_interval"]
@@ -73,14 +73,21 @@ def build_interval(
         for element in elements:
             _cross_complementarity(builder, reformulation, options.cross_comp, element)
         equilibration = _step_equilibration(builder, reformulation, options, elements, hbar)
+        exits = _exit_conditions(builder, reformulation, elements)
     else:
-        equilibration = ()
+        equilibration = exits = ()
         for element in elements:
             for stage in element.stages:
                 builder.complementarity(
                     reformulation.stage_side(stage.alg), reformulation.point_side(stage.alg)
                 )
-    return Interval(elements=tuple(elements), u=u, length=length, step_equilibration=equilibration)
+    return Interval(
+        elements=tuple(elements),
+        u=u,
+        length=length,
+        step_equilibration=equilibration,
+        exits=exits,
+    )
 
 
 def _step_size(
@@ -161,6 +168,35 @@ def _step_equilibration(
         else:  # "l2_relaxed_scaled"
             builder.add_cost(rho * ca.tanh(eta / _ETA_SCALE) * dh**2)
     return tuple(exact)
+
+
+def _exit_conditions(
+    builder: ProblemBuilder, reformulation: Reformulation, elements: list[Element]
+) -> tuple[ExitCondition, ...]:
+    """Add ``xi_j * theta_j(t_b^-) = 0`` at every element's left boundary that has a past.
+
+    Cross complementarity places a boundary where a region *enters*
+    (``lambda_i(t_b) = 0``). A pure exit, such as the end of a sliding mode,
+    has no such equation: the leaving region's multiplier is zero on the
+    surface anyway, and the exit is tangential, so the polynomial of the next
+    element can leave early, run on the wrong side of the surface and come
+    back before its first stage. What is left is the continuity of the
+    leaving weight (zero at a true exit); see docs/sliding-exits.md. Like
+    exact step equilibration, it belongs to the exact problem: branch solves
+    impose it, homotopies leave it out.
+    """
+    out = []
+    for n, element in enumerate(elements):
+        back = element.start
+        if back is None or back.side_end is None:
+            continue
+        fwd_stage, fwd_point = _element_sums(reformulation, element)
+        xi = reformulation.exit_indicator(back.side_sum, back.point_sum, fwd_stage, fwd_point)
+        if int(xi.numel()) == 0:
+            continue
+        builder.equal(xi * back.side_end, group=EXACT)
+        out.append(ExitCondition(element=n, xi=xi, side_end=back.side_end))
+    return tuple(out)
 
 
 def _product(v: ca.SX) -> ca.SX:

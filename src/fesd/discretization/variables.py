@@ -18,6 +18,7 @@ import numpy as np
 __all__ = [
     "BoundaryPoint",
     "Element",
+    "ExitCondition",
     "Interval",
     "ParameterRegistry",
     "StagePoint",
@@ -149,9 +150,32 @@ class StagePoint:
 
 @dataclass(frozen=True)
 class BoundaryPoint:
-    """Multipliers at an element boundary (blocks of the reformulation's point layout)."""
+    """Multipliers at an element boundary (blocks of the reformulation's point layout).
+
+    ``side_end``, ``side_sum`` and ``point_sum`` describe the element that
+    ends here (its stage side at the right end, e.g. ``theta(t_b^-)``, and
+    the sums of its stage and point sides); ``None`` where nothing precedes
+    the boundary. The exit condition of the element that starts here uses
+    them.
+    """
 
     alg: Mapping[str, ca.SX]
+    side_end: ca.SX | None = None
+    side_sum: ca.SX | None = None
+    point_sum: ca.SX | None = None
+
+
+@dataclass(frozen=True)
+class ExitCondition:
+    """``xi * side_end = 0`` at the left boundary of element ``element`` of an interval.
+
+    ``xi`` is the reformulation's exit indicator, ``side_end`` the stage side
+    of the preceding element at the boundary (``theta(t_b^-)``).
+    """
+
+    element: int
+    xi: ca.SX
+    side_end: ca.SX
 
 
 @dataclass(frozen=True)
@@ -199,12 +223,14 @@ class Interval:
     ``step_equilibration`` holds ``(eta_n, dh_n)`` for every interior element
     boundary under exact step equilibration (empty otherwise): the switch
     indicator and the normalised step-size difference of [FESD (31)].
+    ``exits`` holds the exit condition of every boundary (FESD only).
     """
 
     elements: tuple[Element, ...]
     u: ca.SX
     length: ca.SX | float
     step_equilibration: tuple[tuple[ca.SX, ca.SX], ...] = ()
+    exits: tuple[ExitCondition, ...] = ()
 
     @property
     def x_start(self) -> ca.SX:

@@ -241,6 +241,9 @@ class BranchNewton:
             sparse=() if mpcc.n_w <= _DENSE_MAX else (1,),
         )
         self._free_default = mpcc.lbw < mpcc.ubw
+        # Per pair and side: the variables a zero side forces to zero (None if
+        # the side is not a nonnegative combination of variables).
+        self._zero_support = (separable_support(mpcc, mpcc.G), separable_support(mpcc, mpcc.H))
         self._rhs = np.concatenate([self._eq_rhs, np.zeros(int(r.numel()) - eq.size)])
 
     def _zero_rows(self, mask: ca.SX) -> ca.SX:
@@ -281,11 +284,20 @@ class BranchNewton:
         *,
         fixed: np.ndarray | None = None,
     ) -> BranchSolution:
-        """Solve the branch ``mask`` from ``w0``; indices in ``fixed`` keep their ``w0`` value."""
+        """Solve the branch ``mask`` from ``w0``; indices in ``fixed`` keep their ``w0`` value.
+
+        Variables that the branch forces to zero are set to zero and taken
+        out of the unknowns: their rows then vanish, and so does every other
+        row that only restates them (an exit condition ``xi * theta = 0``
+        with ``theta`` zero, say), which keeps the Newton system square.
+        """
         w = np.array(w0, dtype=float)
         free_mask = self._free_default.copy()
         if fixed is not None:
             free_mask[fixed] = False
+        zero = self._forced_zero(mask)
+        w[zero] = 0.0
+        free_mask[zero] = False
         free = np.flatnonzero(free_mask)
         res_norm = np.inf
         iterations = 0
@@ -317,6 +329,15 @@ class BranchNewton:
             sign_violation=max(violation, comp),
             message=msg,
         )
+
+    def _forced_zero(self, mask: np.ndarray) -> np.ndarray:
+        """Indices of the variables that the zero sides of branch ``mask`` force to zero."""
+        out: set[int] = set()
+        for supports, zero in zip(self._zero_support, (mask > 0.5, mask <= 0.5), strict=True):
+            for i in np.flatnonzero(zero):
+                if supports[i]:
+                    out.update(supports[i])
+        return np.fromiter(out, dtype=int, count=len(out))
 
     def _sign_violation(
         self, w: np.ndarray, g_ineq: np.ndarray, G: np.ndarray, H: np.ndarray

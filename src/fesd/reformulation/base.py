@@ -91,6 +91,29 @@ class Reformulation(ABC):
         the boundary between the backward and the forward element.
         """
 
+    @abstractmethod
+    def exit_indicator(
+        self, back_stage: ca.SX, back_point: ca.SX, fwd_stage: ca.SX, fwd_point: ca.SX
+    ) -> ca.SX:
+        """``xi`` of the exit condition ``xi_j * theta_j(t_b^-) = 0`` at a boundary ``t_b``.
+
+        From per-element sums of both sides before and after the boundary
+        (as in `switch_indicator`). Positive in entry ``j``
+        exactly when ``j`` is inactive after the boundary and nothing enters
+        its group there (a *pure exit*, such as the end of a sliding mode);
+        zero otherwise. A pure exit is tangential: the leaving weight reaches
+        zero continuously, and this condition is what places it.
+        """
+
+    @abstractmethod
+    def pure_exits(self, before: frozenset[int], after: frozenset[int]) -> frozenset[int]:
+        """Entries of the stage side active ``before`` a boundary that leave in a pure exit.
+
+        ``before``/``after``: active entries (indices into the stage side) of
+        the elements on either side. An entry leaves in a pure exit when it
+        is inactive after and no entry of its group becomes active.
+        """
+
     def stage_guess(
         self, x: np.ndarray, p: np.ndarray, active: list[frozenset[int]] | None = None
     ) -> dict[str, np.ndarray]:

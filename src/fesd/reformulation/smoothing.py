@@ -98,6 +98,12 @@ class SmoothedReformulation(Reformulation):
     def point_values(self, x: np.ndarray, p: np.ndarray) -> dict[str, np.ndarray]:
         return {}
 
+    def exit_indicator(self, back_stage, back_point, fwd_stage, fwd_point) -> ca.SX:
+        return _EMPTY
+
+    def pure_exits(self, before: frozenset[int], after: frozenset[int]) -> frozenset[int]:
+        return frozenset()
+
     def switch_indicator(self, back_stage, back_point, fwd_stage, fwd_point) -> ca.SX:
         raise NotImplementedError("smoothing has no switch indicator: use it with fesd=False")
 

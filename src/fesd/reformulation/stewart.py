@@ -28,6 +28,9 @@ from fesd.reformulation.base import (
 __all__ = ["StewartReformulation"]
 
 _INF = float("inf")
+# Keeps the 0/1 indicators of the exit condition defined where both of their
+# terms vanish (degenerate points); far below any multiplier FESD resolves.
+_TINY = 1e-14
 
 
 class StewartReformulation(Reformulation):
@@ -148,6 +151,43 @@ class StewartReformulation(Reformulation):
             lam[lo:hi] = np.maximum(g_k - mu[k], 0.0)
             lam[lo + idx] = 0.0
         return {"theta": theta, "lam": lam, "mu": mu}
+
+    def exit_indicator(
+        self, back_stage: ca.SX, back_point: ca.SX, fwd_stage: ca.SX, fwd_point: ca.SX
+    ) -> ca.SX:
+        # With exact complementarity each factor is exactly 0 or 1, so the
+        # condition xi * theta = 0 reads theta = 0 at a pure exit whatever the
+        # scale of the multipliers (lambda grows only quadratically after a
+        # tangential exit, and a raw product would be tiny).
+        # inactive_i: region i inactive after the boundary.
+        # not_entering_i: nu_i = Theta^-_i + Lambda^+_i vanishes exactly when i
+        # enters; the denominator adds Theta^+_i Lambda^-_i, which is zero
+        # unless it does.
+        parts = []
+        for back_th, back_lam, fwd_th, fwd_lam in zip(
+            self._split(back_stage),
+            self._split(back_point),
+            self._split(fwd_stage),
+            self._split(fwd_point),
+            strict=True,
+        ):
+            inactive = fwd_lam / (fwd_lam + fwd_th + _TINY)
+            nu = back_th + fwd_lam
+            not_entering = nu / (nu + fwd_th * back_lam + _TINY)
+            nothing_enters = not_entering[0]
+            for i in range(1, int(nu.numel())):
+                nothing_enters = nothing_enters * not_entering[i]
+            parts.append(inactive * nothing_enters)
+        return ca.vertcat(*parts)
+
+    def pure_exits(self, before: frozenset[int], after: frozenset[int]) -> frozenset[int]:
+        out: set[int] = set()
+        for k in range(self._n_sub):
+            group = set(range(int(self._offsets[k]), int(self._offsets[k + 1])))
+            b, a = before & group, after & group
+            if a and a < b:
+                out |= b - a
+        return frozenset(out)
 
     def switch_indicator(
         self,
