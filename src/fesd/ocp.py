@@ -32,7 +32,7 @@ from fesd.discretization import (
     ProblemBuilder,
     build_interval,
 )
-from fesd.discretization.builder import EXACT, MAIN
+from fesd.discretization.builder import BRANCH, EXACT, HOMOTOPY, MAIN
 from fesd.discretization.element import add_point_variables
 from fesd.discretization.options import check_choice, split_options
 from fesd.model import FilippovModel, as_column
@@ -501,8 +501,10 @@ class _Transcription:
         # The exact problem (residuals), and the one the homotopy and the branch
         # NLP solve: without exact step equilibration, which the branch NLP
         # imposes in its branch form instead.
-        self.mpcc_exact = Mpcc(**b.mpcc_fields((MAIN, EXACT)), name="ocp")
+        self.mpcc_exact = Mpcc(**b.mpcc_fields((MAIN, EXACT, BRANCH)), name="ocp")
         self.mpcc_relaxed = Mpcc(**b.mpcc_fields((MAIN,)), name="ocp")
+        self.mpcc_branch = Mpcc(**b.mpcc_fields((MAIN, BRANCH)), name="ocp")
+        self.mpcc_homotopy = Mpcc(**b.mpcc_fields((MAIN, HOMOTOPY)), name="ocp")
         # (element before, element after, dh) of every interior boundary with
         # exact step equilibration, by global element index.
         n_fe = d.n_elements
@@ -510,6 +512,13 @@ class _Transcription:
             (k * n_fe + n, k * n_fe + n + 1, dh)
             for k, iv in enumerate(intervals)
             for n, (_, dh) in enumerate(iv.step_equilibration)
+        ]
+        # (element before, element after, theta(t_b^-)) of every boundary with an
+        # exit condition, by global element index (interval boundaries included).
+        self._exits = [
+            (k * n_fe + c.element - 1, k * n_fe + c.element, c.side_end)
+            for k, iv in enumerate(intervals)
+            for c in iv.exits
         ]
         # eta_n * dh_n of every such boundary: the exact condition's residual.
         self._step_eq_residual = NumericFunction(
@@ -647,7 +656,7 @@ class _Transcription:
         t_start = time.perf_counter()
         o = self.ocp.options
         if self._homotopy is None or self._homotopy.options != options:
-            self._homotopy = HomotopySolver(self.mpcc_relaxed, options)
+            self._homotopy = HomotopySolver(self.mpcc_homotopy, options)
         solver = self._homotopy
         self._branch_solves = 0
         p = self._parameters()
@@ -706,25 +715,35 @@ class _Transcription:
                 "max_iter": options.max_iter,
                 "max_cpu_time": options.max_cpu_time,
             }
-            dh = ca.vertcat(*[dh for _, _, dh in self._step_eq])
-            self._branch = (options, BranchNlp(self.mpcc_relaxed, ipopt, switchable=dh))
+            switchable = ca.vertcat(
+                *[dh for _, _, dh in self._step_eq], *[end for _, _, end in self._exits]
+            )
+            self._branch = (options, BranchNlp(self.mpcc_branch, ipopt, switchable=switchable))
         return self._branch[1]
 
     def _branch_nlp(self, w: np.ndarray, p: np.ndarray, options: HomotopyOptions):
         mask = branch_of(self.mpcc_relaxed, w, p)
         branch = self._branch_solver(options)
-        if not self._step_eq:
+        if not self._step_eq and not self._exits:
             return branch.solve(w, p, mask)
-        # Exact step equilibration on the branch: equal steps across every
-        # boundary where the active set does not change. Where the guess of
-        # those boundaries was short, the solution shows it (eta * dh != 0):
-        # add them and solve again.
+        # The exact conditions on the branch: equal steps across every boundary
+        # where the active set does not change (step equilibration), and the
+        # leaving weight zero at every pure exit (exit condition). Where the
+        # guess of equal-step boundaries was short, the solution shows it
+        # (eta * dh != 0): add them and solve again.
         theta = self._readout(w, p)[2]
         n_s = self.ocp.discretization.tableau.n_stages
         sets = active_sets(theta.reshape(-1, n_s, theta.shape[1]), _BRANCH_ACTIVE)
-        equal = np.array([sets[a] == sets[b] for a, b, _ in self._step_eq])
+        equal = np.array([sets[a] == sets[b] for a, b, _ in self._step_eq], dtype=bool)
+        exit_on = [
+            np.isin(
+                np.arange(int(end.numel())), sorted(self.reformulation.pure_exits(sets[a], sets[b]))
+            )
+            for a, b, end in self._exits
+        ]
         for _ in range(_BRANCH_ROUNDS):
-            w_b, status, iterations = branch.solve(w, p, mask, switched_on=equal)
+            on = np.concatenate([equal, *exit_on])
+            w_b, status, iterations = branch.solve(w, p, mask, switched_on=on)
             (residual,) = self._step_eq_residual(w_b, p)
             missing = (np.abs(residual) > _STEP_EQ_TOL) & ~equal
             if not missing.any():

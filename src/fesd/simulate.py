@@ -28,7 +28,7 @@ from fesd.discretization import (
     ProblemBuilder,
     build_interval,
 )
-from fesd.discretization.builder import EXACT, MAIN
+from fesd.discretization.builder import BRANCH, EXACT, HOMOTOPY, MAIN
 from fesd.discretization.options import split_options
 from fesd.model import FilippovModel
 from fesd.mpcc import BranchNewton, HomotopyOptions, HomotopySolver, Mpcc
@@ -41,6 +41,8 @@ __all__ = ["SimulationOptions", "StepProblem", "simulate"]
 #: What a step's exit conditions need to know of the previous step's last
 #: element (fields of `BoundaryPoint`).
 _BEFORE = ("side_end", "side_sum", "point_sum")
+#: Starting value of the multipliers of regions a switch guess makes inactive.
+_INACTIVE_FLOOR = 1e-6
 
 
 @dataclass(frozen=True)
@@ -125,13 +127,14 @@ class StepProblem:
             length=step_length,
             start=start,
             label="step",
+            control_jump=params.add("start.control_jump", 1),
         )
         name = f"{model.name}_step"
         # The exact FESD problem: branch solves and residuals use it.
-        self.mpcc = Mpcc(**b.mpcc_fields((MAIN, EXACT)), name=name)
+        self.mpcc = Mpcc(**b.mpcc_fields((MAIN, EXACT, BRANCH)), name=name)
         # The homotopy's NLPs leave exact step equilibration out (see
         # fesd.discretization.interval); branch solves impose it.
-        relaxed = Mpcc(**b.mpcc_fields((MAIN,)), name=name)
+        relaxed = Mpcc(**b.mpcc_fields((MAIN, HOMOTOPY)), name=name)
         self.homotopy = HomotopySolver(relaxed, solver)
         self.newton = BranchNewton(
             self.mpcc,
@@ -183,7 +186,7 @@ class StepProblem:
         self.fixed_when_predicted = self._idx_h
         self._param_slices = {
             name: params.slice_of(name)
-            for name in ["x0", "u", "p"]
+            for name in ["x0", "u", "p", "start.control_jump"]
             + [f"start.{name}" for name in _BEFORE]
             + [f"start.{s.name}" for s in self.reformulation.point_layout()]
         }
@@ -195,17 +198,20 @@ class StepProblem:
         u: np.ndarray,
         p: np.ndarray,
         before: dict[str, np.ndarray] | None = None,
+        control_jump: bool = True,
     ) -> np.ndarray:
         """Parameter vector of a step starting at ``x0``.
 
         ``before``: the previous step's last element as seen by this step's
         exit conditions (`readout` entries named in ``_BEFORE``); ``None`` at
-        the initial time, where nothing precedes the step.
+        the initial time, where nothing precedes the step. ``control_jump``:
+        whether the control changes at the step's start.
         """
         out = np.zeros(self._n_p)
         out[self._param_slices["x0"]] = x0
         out[self._param_slices["u"]] = u
         out[self._param_slices["p"]] = p
+        out[self._param_slices["start.control_jump"]] = float(control_jump)
         if before is not None:
             for name in _BEFORE:
                 out[self._param_slices[f"start.{name}"]] = before[name]
@@ -264,63 +270,120 @@ class StepProblem:
         out = self.readout(failed_w, pvec)
         tol = self.simulation.newton_tol
         lam_min, theta_min = out["lam"].min(axis=0), out["theta"].min(axis=0)
-        changed, new_sets = [], []
+        # Per subsystem that wants to switch: (first time a sign goes wrong, k, new sets).
+        changes = []
         offset = 0
         for k, (sub, regions) in enumerate(zip(self.model.subsystems, active, strict=True)):
-            sl = slice(offset, offset + sub.n_f)
-            entering = frozenset(np.flatnonzero(lam_min[sl] < -tol).tolist()) - regions
-            leaving = frozenset(np.flatnonzero(theta_min[sl] < -tol).tolist()) & regions
+            in_k = np.zeros(lam_min.size, dtype=bool)
+            in_k[offset : offset + sub.n_f] = True
+            offset += sub.n_f
+            local = np.flatnonzero(in_k) - (offset - sub.n_f)
+            entering = frozenset(local[lam_min[in_k] < -tol].tolist()) - regions
+            leaving = frozenset(local[theta_min[in_k] < -tol].tolist()) & regions
             options = []
             if entering:
                 options += [entering, regions | entering]
             if leaving and regions - leaving:
                 options.append(regions - leaving)
             if options:
-                changed.append(k)
-                new_sets.append(options)
-            offset += sub.n_f
-        if len(changed) != 1:
-            return []  # no clear single switch: leave it to the homotopy
-        k = changed[0]
-        t_switch = self._switch_time_estimate(out, lam_min < -tol, theta_min < -tol)
-        before = self.reformulation.stage_guess(x, p, active)
+                t_k = self._switch_time_estimate(
+                    out, pvec, in_k & (lam_min < -tol), in_k & (theta_min < -tol)
+                )
+                changes.append((t_k, k, options))
+        # The earliest switch first: the failed prediction is wrong after it, so
+        # later sign changes may be artefacts of having missed it.
+        changes.sort(key=lambda change: change[0])
+        theta_prev = pvec[self._param_slices["start.side_end"]]
+        before = self._carried_guess(x, p, active, active, theta_prev)
         n_fe, hbar = self.options.n_elements, self.step_length / self.options.n_elements
-        lo, hi = (1 - self.options.gamma_h) * hbar, (1 + self.options.gamma_h) * hbar
+        lo, hi = (bound * hbar for bound in self.options.step_bounds)
         candidates = []
-        for new in new_sets[0]:
-            sets = list(active)
-            sets[k] = new
-            after = self.reformulation.stage_guess(x, p, sets)
-            for boundary in range(n_fe):
-                # Elements before the switch share t_switch, those after the rest.
-                t_s = t_switch if boundary > 0 else 0.0
-                h = np.empty(n_fe)
-                h[:boundary] = t_s / max(boundary, 1)
-                h[boundary:] = (self.step_length - t_s) / (n_fe - boundary)
-                if np.all((h >= lo) & (h <= hi)):
-                    candidates.append(([before] * boundary + [after] * (n_fe - boundary), h))
+        for t_switch, k, options in changes:
+            for new in options:
+                sets = list(active)
+                sets[k] = new
+                after = self._carried_guess(x, p, sets, active, theta_prev)
+                for boundary in range(n_fe):
+                    # Elements before the switch share t_switch, those after the rest.
+                    t_s = t_switch if boundary > 0 else 0.0
+                    h = np.empty(n_fe)
+                    h[:boundary] = t_s / max(boundary, 1)
+                    h[boundary:] = (self.step_length - t_s) / (n_fe - boundary)
+                    if np.all((h >= lo) & (h <= hi)):
+                        candidates.append(([before] * boundary + [after] * (n_fe - boundary), h))
         return candidates
 
+    def _carried_guess(
+        self,
+        x: np.ndarray,
+        p: np.ndarray,
+        sets: list[frozenset[int]],
+        active: list[frozenset[int]],
+        theta_prev: np.ndarray,
+    ) -> dict[str, np.ndarray]:
+        """Stage guess with ``sets`` active; subsystems that keep their active set
+        keep the weights the previous step ended with (a sliding mode's
+        weights are far from an even spread, and Newton needs them close)."""
+        # A region made inactive on its boundary has multiplier zero there, which
+        # would hide from the exit condition that it is inactive: start positive.
+        guess = self.reformulation.stage_guess(x, p, sets, inactive_floor=_INACTIVE_FLOOR)
+        if not np.any(theta_prev):
+            return guess
+        theta, offset = guess["theta"].copy(), 0
+        for sub, new, old in zip(self.model.subsystems, sets, active, strict=True):
+            sl = slice(offset, offset + sub.n_f)
+            offset += sub.n_f
+            if new == old and theta_prev[sl].sum() > 0:
+                theta[sl] = np.maximum(theta_prev[sl], 0.0) / np.maximum(theta_prev[sl], 0.0).sum()
+        return {**guess, "theta": theta}
+
     def _switch_time_estimate(
-        self, out: dict[str, np.ndarray], entering: np.ndarray, leaving: np.ndarray
+        self,
+        out: dict[str, np.ndarray],
+        pvec: np.ndarray,
+        entering: np.ndarray,
+        leaving: np.ndarray,
     ) -> float:
-        """First time (from stage values, linear interpolation) a sign goes wrong."""
+        """First time (linear interpolation of the signs from the step start over the
+        stages) a sign goes wrong."""
         hbar = self.step_length / self.options.n_elements
-        # Stage times of the (equidistant) failed prediction.
+        # Stage times of the (equidistant) failed prediction, after the step start.
         c = np.asarray(self.options.tableau.c)
-        t = ((np.arange(self.options.n_elements)[:, None] + c[None, :]) * hbar).ravel()
+        t = np.concatenate(
+            [[0.0], ((np.arange(self.options.n_elements)[:, None] + c[None, :]) * hbar).ravel()]
+        )
+        # At the start: the multipliers of the initial state, and the weights the
+        # previous step ended with (an exit just after a step start is common).
+        lam = np.vstack([pvec[self._param_slices["start.lam"]], out["lam"]])
+        theta_start = pvec[self._param_slices["start.side_end"]]
+        if not np.any(theta_start):  # initial time: nothing before the step
+            theta_start = out["theta"][0]
+        theta = np.vstack([theta_start, out["theta"]])
         signal = np.minimum(
-            np.where(entering, out["lam"], np.inf).min(axis=1),
-            np.where(leaving, out["theta"], np.inf).min(axis=1),
+            np.where(entering, lam, np.inf).min(axis=1),
+            np.where(leaving, theta, np.inf).min(axis=1),
         )
         bad = np.flatnonzero(signal < 0)
         if bad.size == 0:
             return 0.5 * self.step_length
         i = int(bad[0])
         if i == 0:
-            return float(t[0])
+            return float(t[1])
         t0, t1, s0, s1 = t[i - 1], t[i], signal[i - 1], signal[i]
         return float(t0 + (t1 - t0) * s0 / (s0 - s1)) if s0 > s1 else float(t1)
+
+    def well_formed(self, w: np.ndarray) -> bool:
+        """Whether no element of ``w`` has collapsed below its lower bound.
+
+        Branch solves do not see bounds, and an element of length zero
+        satisfies every condition with any weights: it could absorb a switch
+        (an exit at the step start, say) without locating it. Half the lower
+        bound separates it from every admissible element.
+        """
+        if not self.options.fesd:
+            return True
+        h_min = self.options.step_bounds[0] * self.step_length / self.options.n_elements
+        return bool(np.all(w[self._idx_h] >= 0.5 * h_min))
 
     def param_slice(self, name: str) -> slice:
         return self._param_slices[name]
@@ -445,7 +508,8 @@ def _run(
             status, message = "failed", f"time limit of {limit} s reached at step {k}"
             break
         step_t0 = time.perf_counter()
-        pvec = problem.parameters(x, u[k], p, before)
+        jump = k == 0 or not np.array_equal(u[k], u[k - 1])
+        pvec = problem.parameters(x, u[k], p, before, control_jump=jump)
         w_guess = problem.guess(x, alg)
         w, step_stat = _solve_step(problem, k, t_now, w_guess, pvec)
         step_stat = StepStats(**{**step_stat, "cpu_time": time.perf_counter() - step_t0})
@@ -498,7 +562,7 @@ def _solve_step(problem: StepProblem, k: int, t_now: float, w_guess: np.ndarray,
                 w_try = problem.guess(x, algs, h)
                 sol = newton.solve(w_try, pvec, newton.mask_from(w_try, pvec))
                 newton_iters += sol.iterations
-                if sol.accepted:
+                if sol.accepted and problem.well_formed(sol.w):
                     return without_nlp(
                         "predicted_switch", sol.w, "switch located by a branch solve"
                     )
@@ -509,7 +573,7 @@ def _solve_step(problem: StepProblem, k: int, t_now: float, w_guess: np.ndarray,
         nonlocal newton_iters, polished
         sol = newton.solve(w, pvec, newton.mask_from(w, pvec))
         newton_iters += sol.iterations
-        if sol.accepted:
+        if sol.accepted and problem.well_formed(sol.w):
             polished = True
             return sol.w
         return None

@@ -9,13 +9,19 @@ import numpy as np
 
 from fesd.discretization.variables import ParameterRegistry, VariableRegistry, stack
 
-__all__ = ["EXACT", "MAIN", "ProblemBuilder"]
+__all__ = ["BRANCH", "EXACT", "HOMOTOPY", "MAIN", "ProblemBuilder"]
 
 #: Group of everything that belongs to the problem in every use.
 MAIN = "main"
 #: Conditions of the exact method that a homotopy leaves out and branch
-#: solves impose (exact step equilibration).
+#: solves impose (exact step equilibration, exit conditions).
 EXACT = "exact"
+#: Inequalities of the exact problem that branch solves impose as they are
+#: and homotopies leave out (exit conditions across control jumps).
+BRANCH = "branch"
+#: Terms only a homotopy sees: they steer it without biasing the solution,
+#: which a branch solve of the exact problem then gives.
+HOMOTOPY = "homotopy"
 
 
 class ProblemBuilder:
@@ -25,8 +31,10 @@ class ProblemBuilder:
     0 <= G(w, p) ⟂ H(w, p) >= 0``.
 
     Every constraint, pair and cost term carries a group label, so that one
-    discretisation yields both the exact problem (``MAIN`` + ``EXACT``) and
-    the problem a homotopy solves (``MAIN``) over the same variables.
+    discretisation yields the exact problem (``MAIN`` + ``EXACT`` +
+    ``BRANCH``), the problem a homotopy solves (``MAIN`` + ``HOMOTOPY``)
+    and the one a branch NLP solves (``MAIN`` + ``BRANCH``, with ``EXACT``
+    in branch form) over the same variables.
     """
 
     def __init__(self) -> None:
@@ -62,18 +70,18 @@ class ProblemBuilder:
     def add_cost(self, term: ca.SX, group: str = MAIN) -> None:
         self._costs.append((term, group))
 
-    def g(self, groups: Collection[str] = (MAIN, EXACT)) -> ca.SX:
+    def g(self, groups: Collection[str] = (MAIN, EXACT, BRANCH)) -> ca.SX:
         return stack([r[0] for r in self._rows if r[3] in groups])
 
-    def pairs(self, groups: Collection[str] = (MAIN, EXACT)) -> tuple[ca.SX, ca.SX]:
+    def pairs(self, groups: Collection[str] = (MAIN, EXACT, BRANCH)) -> tuple[ca.SX, ca.SX]:
         """Stacked ``(G, H)`` of the given groups."""
         chosen = [p for p in self._pairs if p[2] in groups]
         return stack([p[0] for p in chosen]), stack([p[1] for p in chosen])
 
-    def cost(self, groups: Collection[str] = (MAIN, EXACT)) -> ca.SX:
+    def cost(self, groups: Collection[str] = (MAIN, EXACT, BRANCH)) -> ca.SX:
         return sum((c[0] for c in self._costs if c[1] in groups), ca.SX(0))
 
-    def mpcc_fields(self, groups: Collection[str] = (MAIN, EXACT)) -> dict:
+    def mpcc_fields(self, groups: Collection[str] = (MAIN, EXACT, BRANCH)) -> dict:
         """Keyword arguments for `fesd.mpcc.Mpcc` made of the given groups."""
         rows = [r for r in self._rows if r[3] in groups]
         G, H = self.pairs(groups)

@@ -11,11 +11,12 @@ from __future__ import annotations
 
 import casadi as ca
 
-from fesd.discretization.builder import EXACT, ProblemBuilder
+from fesd.discretization.builder import BRANCH, EXACT, HOMOTOPY, ProblemBuilder
 from fesd.discretization.element import build_element
 from fesd.discretization.options import DiscretizationOptions
 from fesd.discretization.variables import BoundaryPoint, Element, ExitCondition, Interval
 from fesd.reformulation.base import Reformulation
+from fesd.rk import ButcherTableau
 
 __all__ = ["build_interval"]
 
@@ -34,8 +35,13 @@ def build_interval(
     length: ca.SX | float,
     start: BoundaryPoint | None,
     label: str,
+    control_jump: ca.SX | float = 1.0,
 ) -> Interval:
     """Add one interval of length ``length`` starting at ``x_start``.
+
+    ``control_jump`` is 1 where the control may change at the interval's
+    start and 0 where it is continuous (a parameter in simulation): it picks
+    the exit condition there (see `_exit_conditions`).
 
     ``start`` holds the multipliers at the interval's left boundary (from
     the previous interval, or from ``x_start`` for the first one); it is
@@ -73,7 +79,7 @@ def build_interval(
         for element in elements:
             _cross_complementarity(builder, reformulation, options.cross_comp, element)
         equilibration = _step_equilibration(builder, reformulation, options, elements, hbar)
-        exits = _exit_conditions(builder, reformulation, elements)
+        exits = _exit_conditions(builder, reformulation, tab, elements, control_jump)
     else:
         equilibration = exits = ()
         for element in elements:
@@ -93,7 +99,7 @@ def build_interval(
 def _step_size(
     builder: ProblemBuilder, options: DiscretizationOptions, hbar: ca.SX | float, name: str
 ) -> ca.SX:
-    lo, hi = 1.0 - options.gamma_h, 1.0 + options.gamma_h
+    lo, hi = options.step_bounds
     if isinstance(hbar, ca.SX):
         # Free interval length (time-optimal problems): bounds become constraints.
         h = builder.variables.add(name, 1, 0.0, float("inf"), 0.0)
@@ -143,6 +149,12 @@ def _step_equilibration(
     exact: list[tuple[ca.SX, ca.SX]] = []
     if mode == "none":
         return ()
+    if mode == "exact" and options.rho_h_homotopy > 0:
+        # Homotopy steering (see DiscretizationOptions.rho_h_homotopy).
+        builder.add_cost(
+            options.rho_h_homotopy * sum(((e.h - hbar) / hbar) ** 2 for e in elements),
+            group=HOMOTOPY,
+        )
     if mode == "heuristic_mean":
         # Normalised by hbar so that rho_h means the same for every step size.
         builder.add_cost(rho * sum(((e.h - hbar) / hbar) ** 2 for e in elements))
@@ -171,20 +183,28 @@ def _step_equilibration(
 
 
 def _exit_conditions(
-    builder: ProblemBuilder, reformulation: Reformulation, elements: list[Element]
+    builder: ProblemBuilder,
+    reformulation: Reformulation,
+    tab: ButcherTableau,
+    elements: list[Element],
+    control_jump: ca.SX | float,
 ) -> tuple[ExitCondition, ...]:
-    """Add ``xi_j * theta_j(t_b^-) = 0`` at every element's left boundary that has a past.
+    """Add the exit conditions at every element's left boundary that has a past.
 
     Cross complementarity places a boundary where a region *enters*
     (``lambda_i(t_b) = 0``). A pure exit, such as the end of a sliding mode,
     has no such equation: the leaving region's multiplier is zero on the
     surface anyway, and the exit is tangential, so the polynomial of the next
     element can leave early, run on the wrong side of the surface and come
-    back before its first stage. What is left is the continuity of the
-    leaving weight (zero at a true exit); see docs/sliding-exits.md. Like
-    exact step equilibration, it belongs to the exact problem: branch solves
-    impose it, homotopies leave it out.
+    back before its first stage. With a continuous control what is missing
+    is the continuity of the leaving weight, ``xi_j * theta_j(t_b^-) = 0``
+    (zero at a true exit; see docs/sliding-exits.md). Where the control
+    jumps, the weights may jump too and only the direction is left: the
+    leaving multiplier must not decrease, ``xi_j theta_j(t_b^-) lambda_j'(t_b^+)
+    >= 0``. Like exact step equilibration they belong to the exact problem:
+    branch solves impose them, homotopies leave them out.
     """
+    slope = tab.start_slope_weights
     out = []
     for n, element in enumerate(elements):
         back = element.start
@@ -194,8 +214,18 @@ def _exit_conditions(
         xi = reformulation.exit_indicator(back.side_sum, back.point_sum, fwd_stage, fwd_point)
         if int(xi.numel()) == 0:
             continue
-        builder.equal(xi * back.side_end, group=EXACT)
-        out.append(ExitCondition(element=n, xi=xi, side_end=back.side_end))
+        jump = control_jump if n == 0 else 0.0
+        if not (isinstance(jump, float) and jump == 1.0):
+            builder.equal((1.0 - jump) * xi * back.side_end, group=EXACT)
+            out.append(ExitCondition(element=n, xi=xi, side_end=back.side_end))
+        if not (isinstance(jump, float) and jump == 0.0):
+            sides = [reformulation.point_side(back.alg)]
+            sides += [reformulation.point_side(s.alg) for s in element.stages]
+            lam_slope = sum(
+                (float(d) * side for d, side in zip(slope, sides, strict=True) if d != 0.0),
+                ca.SX.zeros(sides[0].shape),
+            )
+            builder.bound(jump * xi * back.side_end * lam_slope, 0.0, float("inf"), group=BRANCH)
     return tuple(out)
 
 

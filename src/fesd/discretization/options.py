@@ -31,6 +31,11 @@ STEP_EQUILIBRATION_MODES = (
 )
 
 
+#: Smallest element length, relative to the nominal one. Switches closer than
+#: this to a fixed boundary are placed on it (an error below the tolerances).
+MIN_STEP_FRACTION = 1e-9
+
+
 def check_choice(name: str, value: object, choices: tuple) -> None:
     if value not in choices:
         raise ValueError(f"{name}: expected one of {list(choices)}, got {value!r}")
@@ -76,9 +81,17 @@ class DiscretizationOptions:
         ``eta_n (h_n - h_{n-1}) = 0`` of [FESD (31)].
     rho_h : float
         Weight of the step-equilibration penalty (surrogate modes).
+    rho_h_homotopy : float
+        Weight of ``sum_n ((h_n - hbar) / hbar)^2`` in the homotopy's NLPs
+        only (exact mode): without it their step sizes are free where nothing
+        switches, and elements drift or collapse onto a switch; the branch
+        solve that finishes the homotopy imposes exact step equilibration
+        without this bias.
     gamma_h : float
         Step-size bounds ``(1 - gamma_h) hbar <= h_n <= (1 + gamma_h) hbar``,
-        ``0 < gamma_h <= 1``.
+        ``0 < gamma_h <= 1``; the lower bound is at least
+        ``MIN_STEP_FRACTION * hbar`` (an element of length zero is degenerate:
+        all its points coincide, so it could take any active set).
     right_boundary_point : str or bool
         ``"auto"``: add boundary multipliers at the element end iff the
         tableau is not stiffly accurate (Gauss–Legendre) [FESD (33)];
@@ -92,6 +105,7 @@ class DiscretizationOptions:
     cross_comp: str = "stage_stage"
     step_equilibration: str = "exact"
     rho_h: float = 1.0
+    rho_h_homotopy: float = 1e-5
     gamma_h: float = 1.0
     right_boundary_point: str | bool = "auto"
 
@@ -104,6 +118,7 @@ class DiscretizationOptions:
         check_choice("cross_comp", self.cross_comp, CROSS_COMP_MODES)
         check_choice("step_equilibration", self.step_equilibration, STEP_EQUILIBRATION_MODES)
         _check_number("rho_h", self.rho_h, low=0.0)
+        _check_number("rho_h_homotopy", self.rho_h_homotopy, low=0.0)
         _check_number("gamma_h", self.gamma_h, low=0.0, low_open=True)
         if self.gamma_h > 1.0:
             raise ValueError(f"gamma_h: expected a value in (0, 1], got {self.gamma_h!r}")
@@ -120,6 +135,11 @@ class DiscretizationOptions:
         if self.scheme in EXPLICIT_SCHEMES:
             return tableau(self.scheme)
         return tableau(self.scheme, self.n_stages)
+
+    @property
+    def step_bounds(self) -> tuple[float, float]:
+        """Bounds of ``h_n / hbar``: ``(max(1 - gamma_h, MIN_STEP_FRACTION), 1 + gamma_h)``."""
+        return max(1.0 - self.gamma_h, MIN_STEP_FRACTION), 1.0 + self.gamma_h
 
     @property
     def uses_right_boundary_point(self) -> bool:

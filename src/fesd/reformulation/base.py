@@ -115,10 +115,15 @@ class Reformulation(ABC):
         """
 
     def stage_guess(
-        self, x: np.ndarray, p: np.ndarray, active: list[frozenset[int]] | None = None
+        self,
+        x: np.ndarray,
+        p: np.ndarray,
+        active: list[frozenset[int]] | None = None,
+        inactive_floor: float = 0.0,
     ) -> dict[str, np.ndarray]:
         """A consistent guess of the stage algebraics at a known state, optionally
-        with given active regions (one set per subsystem)."""
+        with given active regions (one set per subsystem); point-side values of
+        inactive regions are at least ``inactive_floor``."""
         return {}
 
     @abstractmethod

@@ -127,7 +127,11 @@ class StewartReformulation(Reformulation):
         return {"lam": lam, "mu": mu}
 
     def stage_guess(
-        self, x: np.ndarray, p: np.ndarray, active: list[frozenset[int]] | None = None
+        self,
+        x: np.ndarray,
+        p: np.ndarray,
+        active: list[frozenset[int]] | None = None,
+        inactive_floor: float = 0.0,
     ) -> dict[str, np.ndarray]:
         """Stage algebraics at ``x`` with the given regions active (one set per subsystem).
 
@@ -148,7 +152,7 @@ class StewartReformulation(Reformulation):
                 idx = np.array(sorted(active[k]), dtype=int)
             theta[lo + idx] = 1.0 / len(idx)
             mu[k] = g_k[idx].min()
-            lam[lo:hi] = np.maximum(g_k - mu[k], 0.0)
+            lam[lo:hi] = np.maximum(g_k - mu[k], inactive_floor)
             lam[lo + idx] = 0.0
         return {"theta": theta, "lam": lam, "mu": mu}
 

@@ -1,0 +1,556 @@
+"""Event-driven reference solutions of Filippov systems, independent of FESD.
+
+A referee for fesd's own discretisation: it shares nothing with it but the
+model definition (`fesd.model`). It handles models that are sums of *scalar*
+Filippov subsystems, each with one switching function ``c_k(x)`` and two
+fields, plus a smooth part:
+
+    xdot = f0(x, u, p) + sum_k ( alpha_k f_k^+ + (1 - alpha_k) f_k^- ),
+
+with ``alpha_k = 1`` where ``c_k > 0``, ``0`` where ``c_k < 0`` and, while
+sliding on ``c_k = 0``, the equivalent control that keeps ``c_k`` at zero.
+
+Each subsystem is in one of three modes: ``+1`` (``c_k > 0``), ``-1``
+(``c_k < 0``) or ``0`` (sliding). Between mode changes the smooth dynamics
+are integrated with `scipy.integrate.solve_ivp` (DOP853, dense output) and
+the next mode change is located by a terminal event:
+
+* a non-sliding subsystem reaches ``c_k = 0``. The new mode follows from
+  the directional derivatives ``d_pm = grad c_k . xdot(alpha_k = 1 or 0)``:
+  both of one sign means a crossing into that side, ``d_- > 0 > d_+``
+  (both fields point at the surface) means sliding;
+* a sliding subsystem's equivalent control reaches ``alpha_k = 0`` or ``1``.
+  Such exits are tangential (``c_k`` leaves zero at second order in time),
+  so they are located by ``alpha_k``, never by ``c_k``.
+
+The equivalent controls of all sliding subsystems ``K`` are solved together
+from the ``|K| x |K|`` linear system ``grad c_k . xdot(alpha) = 0``, so
+sliding on several surfaces at once is handled. No projection or
+stabilisation is added to the sliding dynamics: they keep ``c_K`` constant
+exactly, and the integrator's tolerance bounds the drift.
+"""
+
+from __future__ import annotations
+
+import bisect
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import casadi as ca
+import numpy as np
+from scipy.integrate import solve_ivp
+
+from fesd.model import FilippovModel
+
+__all__ = ["EVENT_KINDS", "MAX_EVENTS", "ReferenceEvent", "ReferenceSolution", "reference_solution"]
+
+#: The kinds of `ReferenceEvent`.
+EVENT_KINDS = ("crossing", "slide_start", "slide_end")
+#: A trajectory with more mode changes than this is reported as a failure
+#: (Zeno behaviour or an event loop) instead of running forever.
+MAX_EVENTS = 10_000
+
+# DOP853 cannot honour a relative tolerance below this; scipy would silently
+# raise it, which would make the requested accuracy a lie.
+_MIN_RTOL = 100 * np.finfo(float).eps
+# Events that make no progress in time, in a row, before giving up: a
+# legitimate restart changes each subsystem's mode at most a few times.
+_STALL_FACTOR = 3
+
+
+@dataclass(frozen=True)
+class ReferenceEvent:
+    """One mode change of one subsystem.
+
+    Attributes
+    ----------
+    t : float
+        Time of the event, in the model's time unit.
+    subsystem : int
+        Index ``k`` of the subsystem in ``model.subsystems``.
+    kind : str
+        ``"crossing"`` (from one side of ``c_k = 0`` to the other),
+        ``"slide_start"`` or ``"slide_end"``.
+    """
+
+    t: float
+    subsystem: int
+    kind: str
+
+
+@dataclass(frozen=True, eq=False)
+class ReferenceSolution:
+    """The result of `reference_solution`.
+
+    Attributes
+    ----------
+    t_final : float
+        End of the horizon.
+    x_final : ndarray, shape (n_x,)
+        State at ``t_final``.
+    events : tuple of ReferenceEvent
+        All mode changes in time order. The modes chosen at ``t = 0`` are
+        not events (there is no mode before them).
+    """
+
+    t_final: float
+    x_final: np.ndarray
+    events: tuple[ReferenceEvent, ...]
+    # (t_start, t_end, dense output) of each integrated segment, in order.
+    _segments: tuple[tuple[float, float, Callable], ...] = field(default=(), repr=False)
+
+    def event_times(self, kind: str | None = None, subsystem: int | None = None) -> np.ndarray:
+        """Times of the events of one kind and/or one subsystem.
+
+        Parameters
+        ----------
+        kind : {"crossing", "slide_start", "slide_end"}, optional
+            Keep only events of this kind (default: all kinds).
+        subsystem : int, optional
+            Keep only events of this subsystem index (default: all).
+
+        Returns
+        -------
+        ndarray, shape (n_events,)
+            Event times in increasing order.
+        """
+        if kind is not None and kind not in EVENT_KINDS:
+            raise ValueError(f"kind: expected None or one of {EVENT_KINDS}, got {kind!r}")
+        if subsystem is not None and (
+            isinstance(subsystem, bool) or not isinstance(subsystem, (int, np.integer))
+        ):
+            raise ValueError(f"subsystem: expected None or an integer, got {subsystem!r}")
+        return np.array(
+            [
+                e.t
+                for e in self.events
+                if (kind is None or e.kind == kind)
+                and (subsystem is None or e.subsystem == subsystem)
+            ],
+            dtype=float,
+        )
+
+    def state_at(self, t: float) -> np.ndarray:
+        """The state at time ``t`` from the integrator's dense output.
+
+        Parameters
+        ----------
+        t : float
+            A time in ``[0, t_final]``.
+
+        Returns
+        -------
+        ndarray, shape (n_x,)
+            The state, as accurate as the integration (order-7 interpolant of
+            DOP853 within each segment).
+        """
+        t = float(t)
+        if not math.isfinite(t) or not 0.0 <= t <= self.t_final:
+            raise ValueError(f"t: expected a time in [0, {self.t_final}], got {t!r}")
+        starts = [s[0] for s in self._segments]
+        i = max(bisect.bisect_right(starts, t) - 1, 0)
+        return np.asarray(self._segments[i][2](t), dtype=float).reshape(-1)
+
+
+# -- the model as numbers ---------------------------------------------------------
+
+
+class _ScalarSwitchedField:
+    """``xdot = a(x) + B(x) alpha`` and ``c(x)``, ``grad c(x)`` of a scalar-subsystem model.
+
+    ``a = f0 + sum_k f_k^-`` and column ``k`` of ``B`` is ``f_k^+ - f_k^-``,
+    so the right-hand side is affine in the weights ``alpha``.
+    """
+
+    def __init__(self, model: FilippovModel) -> None:
+        _check_model(model)
+        self.n_x, self.n_sub = model.n_x, len(model.subsystems)
+        plus, minus = [], []
+        for sub in model.subsystems:
+            i_plus = 0 if int(sub.S[0, 0]) == 1 else 1
+            plus.append(sub.fields[i_plus])
+            minus.append(sub.fields[1 - i_plus])
+        c = ca.vertcat(*[sub.c for sub in model.subsystems])
+        jac = ca.jacobian(c, model.x)
+        a = model.f0 + sum(minus[1:], minus[0])
+        B = ca.horzcat(*[fp - fm for fp, fm in zip(plus, minus, strict=True)])
+        z = ca.vertcat(model.x, model.u, model.p)
+        # One flat output: a CasADi call costs tens of microseconds, most of
+        # it per output, and the integrator calls this thousands of times.
+        self._fn = ca.Function("reference_pieces", [z], [ca.vertcat(c, ca.vec(jac), a, ca.vec(B))])
+        self._up = np.zeros(model.n_u + model.n_p)
+        self._key: bytes | None = None
+        self._val: tuple[np.ndarray, ...] = ()
+
+    def set_inputs(self, u: np.ndarray, p: np.ndarray) -> None:
+        self._up = np.concatenate([u, p])
+        self._key = None
+
+    def pieces(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """``c`` (n_sub,), ``grad c`` (n_sub, n_x), ``a`` (n_x,), ``B`` (n_x, n_sub) at ``x``."""
+        key = x.tobytes()
+        if key != self._key:
+            # The step's right-hand side and all event functions are evaluated
+            # at the same points: cache the last one.
+            out = self._fn(np.concatenate([x, self._up])).full().ravel()
+            n, m = self.n_x, self.n_sub
+            c = out[:m]
+            jac = out[m : m + m * n].reshape((m, n), order="F")
+            a = out[m + m * n : m + m * n + n]
+            B = out[m + m * n + n :].reshape((n, m), order="F")
+            self._key, self._val = key, (c, jac, a, B)
+        return self._val  # type: ignore[return-value]
+
+    def alpha(self, x: np.ndarray, modes: np.ndarray) -> np.ndarray:
+        """Weights ``alpha`` (n_sub,): 1 / 0 off the surface, equivalent control when sliding."""
+        _, jac, a, B = self.pieces(x)
+        alpha = (modes > 0).astype(float)
+        K = np.flatnonzero(modes == 0)
+        if K.size:
+            # grad c_K . (a + B alpha) = 0, linear in alpha_K (alpha_K = 0 in `alpha`).
+            M = jac[K] @ B[:, K]
+            rhs = -jac[K] @ (a + B @ alpha)
+            if not np.all(np.isfinite(M)) or np.linalg.cond(M) > 1e12:
+                raise RuntimeError(
+                    f"equivalent control undefined at x = {x}: the fields of the sliding "
+                    f"subsystems {K.tolist()} do not span the normals of their surfaces"
+                )
+            alpha[K] = np.linalg.solve(M, rhs)
+        return alpha
+
+    def xdot(self, x: np.ndarray, modes: np.ndarray) -> np.ndarray:
+        _, _, a, B = self.pieces(x)
+        return a + B @ self.alpha(x, modes)
+
+    def normal_rates(self, k: int, x: np.ndarray, modes: np.ndarray) -> tuple[float, float]:
+        """``(d_plus, d_minus)``: rate of ``c_k`` with ``alpha_k = 1`` and ``alpha_k = 0``.
+
+        The other sliding subsystems keep sliding, with their equivalent
+        control re-solved for each choice of ``alpha_k``.
+        """
+        jac = self.pieces(x)[1]
+        rates = []
+        for side in (1, -1):
+            trial = modes.copy()
+            trial[k] = side
+            rates.append(float(jac[k] @ self.xdot(x, trial)))
+        return rates[0], rates[1]
+
+
+def _check_model(model: FilippovModel) -> None:
+    if not isinstance(model, FilippovModel):
+        raise ValueError(f"model: expected a FilippovModel, got {type(model).__name__}")
+    for k, sub in enumerate(model.subsystems):
+        if sub.n_c != 1 or sub.n_f != 2:
+            raise ValueError(
+                f"model: subsystem {k} has {sub.n_c} switching functions and {sub.n_f} "
+                "fields; the reference integrator handles only scalar subsystems "
+                "(one switching function, two fields)"
+            )
+        if np.asarray(sub.S).tolist() not in ([[1], [-1]], [[-1], [1]]):
+            raise ValueError(
+                f"model: subsystem {k} has sign matrix {np.asarray(sub.S).tolist()}; "
+                "expected [[1], [-1]] or [[-1], [1]]"
+            )
+
+
+# -- mode logic ---------------------------------------------------------------------
+
+
+def _side_from_rates(d_plus: float, d_minus: float, tie: int) -> int:
+    """The mode a trajectory on ``c_k = 0`` takes, given the normal rates of both fields.
+
+    ``tie`` is returned when the rule is ambiguous: both fields point away
+    from the surface (non-unique Filippov solution) or both are tangent.
+    """
+    if d_minus > 0.0 > d_plus:
+        return 0
+    if d_plus >= 0.0 and d_minus >= 0.0 and (d_plus > 0.0 or d_minus > 0.0):
+        return 1
+    if d_plus <= 0.0 and d_minus <= 0.0 and (d_plus < 0.0 or d_minus < 0.0):
+        return -1
+    return tie
+
+
+def _release_infeasible(system: _ScalarSwitchedField, x: np.ndarray, modes: np.ndarray) -> None:
+    """End sliding where the equivalent control leaves ``[0, 1]`` (in place).
+
+    Adding or removing a sliding surface changes the other equivalent
+    controls; the worst violator leaves first (to the side its ``alpha``
+    points to) and the rest is re-solved. Exactly 0 or 1 is kept: the event
+    functions see a departure from there.
+    """
+    while True:
+        K = np.flatnonzero(modes == 0)
+        if K.size == 0:
+            return
+        alpha = system.alpha(x, modes)[K]
+        excess = np.maximum(-alpha, alpha - 1.0)
+        j = int(np.argmax(excess))
+        if excess[j] <= 0.0:
+            return
+        modes[K[j]] = -1 if alpha[j] < 0.0 else 1
+
+
+def _on_surface(c: float, x: np.ndarray) -> bool:
+    # Only for restart points: a state that starts (or a control change that
+    # finds it) this close to c_k = 0 is decided by the fields, not by the
+    # sign of c_k, whose last digits are noise.
+    return abs(c) <= 1e-14 * (1.0 + float(np.max(np.abs(x), initial=0.0)))
+
+
+def _initial_modes(system: _ScalarSwitchedField, x: np.ndarray) -> np.ndarray:
+    c = system.pieces(x)[0]
+    modes = np.where(c >= 0.0, 1, -1)
+    touching = [k for k in range(system.n_sub) if _on_surface(c[k], x)]
+    # Decisions on several touching surfaces depend on each other: sweep
+    # until they agree (bounded, the sweep can cycle in degenerate cases).
+    for _ in range(2 * len(touching) + 1):
+        changed = False
+        for k in touching:
+            tie = 1 if c[k] >= 0.0 else -1
+            new = _side_from_rates(*system.normal_rates(k, x, modes), tie=tie)
+            changed |= new != modes[k]
+            modes[k] = new
+        if not changed:
+            break
+    _release_infeasible(system, x, modes)
+    return modes
+
+
+def _restart_modes(system: _ScalarSwitchedField, x: np.ndarray, modes: np.ndarray) -> np.ndarray:
+    """Modes after a control change: re-decide subsystems that sit on their surface."""
+    new = modes.copy()
+    c = system.pieces(x)[0]
+    for k in range(system.n_sub):
+        if new[k] != 0 and _on_surface(c[k], x):
+            new[k] = _side_from_rates(*system.normal_rates(k, x, new), tie=int(new[k]))
+    _release_infeasible(system, x, new)
+    return new
+
+
+def _mode_changes(t: float, old: np.ndarray, new: np.ndarray, first: int) -> list[ReferenceEvent]:
+    """Events for every subsystem whose mode changed, the triggering one first."""
+    order = [first] + [k for k in range(old.size) if k != first]
+    out = []
+    for k in order:
+        if old[k] == new[k]:
+            continue
+        kind = "slide_start" if new[k] == 0 else "slide_end" if old[k] == 0 else "crossing"
+        out.append(ReferenceEvent(float(t), int(k), kind))
+    return out
+
+
+# -- integration ----------------------------------------------------------------------
+
+
+def _event(fun: Callable, direction: float, k: int, leads_to: int | None) -> Callable:
+    """A terminal solve_ivp event of subsystem ``k``.
+
+    ``leads_to`` is the mode it ends in, or None when the normal rates of
+    the fields decide (``c_k`` reached zero).
+    """
+    fun.terminal = True  # type: ignore[attr-defined]
+    fun.direction = direction  # type: ignore[attr-defined]
+    fun.subsystem = k  # type: ignore[attr-defined]
+    fun.leads_to = leads_to  # type: ignore[attr-defined]
+    return fun
+
+
+def _segment_events(system: _ScalarSwitchedField, modes: np.ndarray) -> list[Callable]:
+    events = []
+    for k in range(system.n_sub):
+        s = int(modes[k])
+        if s != 0:
+            # s c_k > 0 in mode s; watching only its decrease keeps an event
+            # just handled (c_k ~ 0 at the restart, moving away) from firing again.
+            events.append(_event(lambda t, x, k=k, s=s: s * system.pieces(x)[0][k], -1.0, k, None))
+        else:
+            # Likewise alpha_k is only watched leaving [0, 1].
+            events.append(_event(lambda t, x, k=k: system.alpha(x, modes)[k], -1.0, k, -1))
+            events.append(_event(lambda t, x, k=k: system.alpha(x, modes)[k] - 1.0, 1.0, k, 1))
+    return events
+
+
+def _modes_after_event(
+    system: _ScalarSwitchedField, fired: Callable, x: np.ndarray, modes: np.ndarray
+) -> np.ndarray:
+    k = fired.subsystem  # type: ignore[attr-defined]
+    new = modes.copy()
+    if fired.leads_to is None:  # type: ignore[attr-defined]
+        # c_k reached zero. If the fields are tangent or both point away (a
+        # non-unique Filippov solution), take the side the trajectory crossed to.
+        new[k] = _side_from_rates(*system.normal_rates(k, x, new), tie=-int(modes[k]))
+    else:  # alpha_k reached 0 or 1
+        new[k] = fired.leads_to  # type: ignore[attr-defined]
+    _release_infeasible(system, x, new)
+    return new
+
+
+def _check_consistent(
+    system: _ScalarSwitchedField, t: float, x: np.ndarray, modes: np.ndarray
+) -> None:
+    # A trajectory deep on the wrong side of a surface means an event was
+    # missed (e.g. a degenerate tangential start): refuse to return it.
+    c = system.pieces(x)[0]
+    scale = 1e-9 * (1.0 + float(np.max(np.abs(x), initial=0.0)))
+    for k in range(system.n_sub):
+        if modes[k] != 0 and modes[k] * c[k] < -scale:
+            raise RuntimeError(
+                f"subsystem {k}: c_k = {c[k]:.3e} at t = {t} contradicts mode {int(modes[k])}; "
+                "a switching event was missed"
+            )
+
+
+def reference_solution(
+    model: FilippovModel,
+    x0,
+    t_final: float,
+    *,
+    u=None,
+    p=None,
+    rtol: float = 1e-13,
+    atol: float = 1e-13,
+) -> ReferenceSolution:
+    """Integrate a Filippov system of scalar subsystems with exact event location.
+
+    Parameters
+    ----------
+    model : FilippovModel
+        Every subsystem has one switching function and two fields, with
+        sign matrix ``[[1], [-1]]`` or ``[[-1], [1]]`` (the ``+1`` row acts
+        where ``c_k > 0``).
+    x0 : array_like, shape (n_x,)
+        Initial state.
+    t_final : float
+        End time (> 0), in the model's time unit.
+    u : array_like, shape (n_u,) or (N, n_u), optional
+        Controls: constant, or piecewise constant on ``N`` equal intervals
+        of ``[0, t_final]`` (the integration restarts at each change).
+        Default zero.
+    p : array_like, shape (n_p,), optional
+        Parameters, default zero.
+    rtol, atol : float
+        Tolerances of DOP853 (``rtol >= 100 eps``, about 2.2e-14).
+
+    Returns
+    -------
+    ReferenceSolution
+
+    Raises
+    ------
+    ValueError
+        Naming the argument: a model outside the scalar-subsystem class,
+        wrong shapes, non-finite values, bad tolerances.
+    RuntimeError
+        More than `MAX_EVENTS` events, an event loop without progress in
+        time, a singular equivalent-control system, or an integrator failure.
+    """
+    system = _ScalarSwitchedField(model)
+    x = _vector(x0, model.n_x, "x0")
+    p_arr = np.zeros(model.n_p) if p is None else _vector(p, model.n_p, "p")
+    t_final = _positive(t_final, "t_final")
+    u_arr = _controls(u, model.n_u)
+    for name, tol in (("rtol", rtol), ("atol", atol)):
+        _positive(tol, name)
+    if rtol < _MIN_RTOL:
+        raise ValueError(f"rtol: expected a value >= {_MIN_RTOL:.2e} (100 eps), got {rtol!r}")
+
+    grid = np.linspace(0.0, t_final, u_arr.shape[0] + 1)
+    events: list[ReferenceEvent] = []
+    segments: list[tuple[float, float, Callable]] = []
+    t = 0.0
+    stalled = 0
+    modes = np.zeros(system.n_sub, dtype=int)
+    for i, u_i in enumerate(u_arr):
+        system.set_inputs(u_i, p_arr)
+        if i == 0:
+            modes = _initial_modes(system, x)
+        else:
+            new = _restart_modes(system, x, modes)
+            events += _mode_changes(t, modes, new, first=0)
+            modes = new
+        t_end = float(grid[i + 1])
+        while t < t_end:
+            frozen = modes.copy()  # the closures below must not see later changes
+            watch = _segment_events(system, frozen)
+            sol = solve_ivp(
+                lambda t, x, m=frozen: system.xdot(x, m),
+                (t, t_end),
+                x,
+                method="DOP853",
+                rtol=rtol,
+                atol=atol,
+                dense_output=True,
+                events=watch,
+            )
+            if sol.status < 0:
+                raise RuntimeError(f"integration failed at t = {t}: {sol.message}")
+            t_new, x = float(sol.t[-1]), sol.y[:, -1].copy()
+            if t_new > t:
+                segments.append((t, t_new, sol.sol))
+            _check_consistent(system, t_new, x, frozen)
+            if sol.status == 0:
+                t = t_end
+                break
+            # A terminal event: exactly one event function recorded a time.
+            fired = next(e for e, te in zip(watch, sol.t_events, strict=True) if len(te))
+            new = _modes_after_event(system, fired, x, frozen)
+            events += _mode_changes(t_new, frozen, new, first=fired.subsystem)
+            if len(events) > MAX_EVENTS:
+                raise RuntimeError(
+                    f"more than MAX_EVENTS = {MAX_EVENTS} events by t = {t_new}; "
+                    "the trajectory may be Zeno"
+                )
+            stalled = stalled + 1 if t_new <= t else 0
+            if stalled > _STALL_FACTOR * system.n_sub + 3:
+                raise RuntimeError(
+                    f"event loop without progress at t = {t_new} (modes {new.tolist()})"
+                )
+            modes, t = new, t_new
+    x.setflags(write=False)
+    return ReferenceSolution(t_final, x, tuple(events), tuple(segments))
+
+
+# -- input checks ----------------------------------------------------------------------
+
+
+def _vector(v, n: int, name: str) -> np.ndarray:
+    try:
+        arr = np.asarray(v, dtype=float)
+    except (TypeError, ValueError) as err:
+        raise ValueError(f"{name}: expected numbers, got {type(v).__name__}") from err
+    if arr.ndim == 0 and n == 1:
+        arr = arr.reshape(1)
+    if arr.shape != (n,):
+        raise ValueError(f"{name}: expected shape ({n},), got {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name}: entries must be finite, got {arr}")
+    return arr.copy()
+
+
+def _controls(u, n_u: int) -> np.ndarray:
+    """Controls as an (N, n_u) array, one row per equal interval."""
+    if u is None:
+        return np.zeros((1, n_u))
+    try:
+        arr = np.asarray(u, dtype=float)
+    except (TypeError, ValueError) as err:
+        raise ValueError(f"u: expected numbers, got {type(u).__name__}") from err
+    if arr.ndim <= 1:
+        arr = _vector(arr, n_u, "u").reshape(1, n_u)
+    if arr.ndim != 2 or arr.shape[1] != n_u or arr.shape[0] < 1:
+        raise ValueError(f"u: expected shape ({n_u},) or (N, {n_u}) with N >= 1, got {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError("u: entries must be finite")
+    return arr
+
+
+def _positive(v, name: str) -> float:
+    if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)):
+        raise ValueError(f"{name}: expected a number > 0, got {v!r}")
+    v = float(v)
+    if not math.isfinite(v) or v <= 0.0:
+        raise ValueError(f"{name}: expected a finite number > 0, got {v!r}")
+    return v

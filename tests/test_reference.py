@@ -1,0 +1,334 @@
+"""The event-driven reference integrator against closed-form solutions.
+
+Tolerance policy: in the piecewise-polynomial cases (tests 1-3, 5, 6) the
+exact solution is a polynomial of degree <= 2 in each mode, which DOP853
+(order 8) integrates exactly; events are located by Brent's method on the
+dense output to a few ulps. What remains is rounding, ~1e-15, so those
+tests assert 1e-12: tight, with three decades for rounding accumulated
+over restarts. The spiral's solution is not polynomial; its bounds follow
+from the integration tolerance (rtol = atol = 1e-13).
+"""
+
+from __future__ import annotations
+
+import math
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from fesd import reference
+from fesd.model import FilippovModel
+from fesd.ocp_examples import sliding_mode_model
+from fesd.reference import ReferenceEvent, reference_solution
+
+# Rounding-level bound of the piecewise-polynomial cases (see module docstring).
+EXACT_TOL = 1e-12
+
+
+def _scalar_model(f_plus: float, f_minus: float, with_control: bool = False) -> FilippovModel:
+    """``xdot = f_plus`` for ``x > 0``, ``f_minus`` for ``x < 0`` (plus ``u`` if asked)."""
+    x = ca.SX.sym("x")
+    if not with_control:
+        return FilippovModel(x, c=x, fields=[f_plus, f_minus])
+    u = ca.SX.sym("u")
+    return FilippovModel(x, u=u, c=x, fields=[f_plus, f_minus], f0=u)
+
+
+def _kinds(sol) -> list[tuple[int, str]]:
+    return [(e.subsystem, e.kind) for e in sol.events]
+
+
+# -- 1. crossing ------------------------------------------------------------------
+
+
+def test_crossing_time_and_final_state() -> None:
+    # xdot = 3 for x < 0, 1 for x > 0 from x0 = -1: x = 3t - 1 up to t = 1/3,
+    # then x = t - 1/3.
+    sol = reference_solution(_scalar_model(1.0, 3.0), [-1.0], 1.0)
+    assert _kinds(sol) == [(0, "crossing")]
+    # Measured: event 1.3e-15, x(1) 1.1e-15.
+    assert abs(sol.events[0].t - 1.0 / 3.0) <= EXACT_TOL
+    assert abs(sol.x_final[0] - 2.0 / 3.0) <= EXACT_TOL
+    assert sol.x_final.shape == (1,)
+    for t in (0.0, 0.2, 1.0 / 3.0, 0.8, 1.0):
+        exact = 3.0 * t - 1.0 if t <= 1.0 / 3.0 else t - 1.0 / 3.0
+        assert abs(sol.state_at(t)[0] - exact) <= EXACT_TOL
+
+
+def test_start_on_the_surface_follows_the_fields() -> None:
+    # Both fields point up: x0 = 0 goes into x > 0 at once (x = t), no event.
+    up = reference_solution(_scalar_model(1.0, 3.0), 0.0, 1.0)
+    assert up.events == ()
+    assert abs(up.x_final[0] - 1.0) <= EXACT_TOL
+    # Both fields point at the surface: x0 = 0 slides there for good.
+    slide = reference_solution(_scalar_model(-1.0, 3.0), 0.0, 1.0)
+    assert slide.events == ()
+    assert abs(slide.x_final[0]) <= EXACT_TOL
+
+
+# -- 2. sliding entry -------------------------------------------------------------
+
+
+def test_sliding_entry() -> None:
+    # xdot = 3 for x < 0, -1 for x > 0: reaches 0 at t = 1/3 and stays.
+    sol = reference_solution(_scalar_model(-1.0, 3.0), [-1.0], 1.0)
+    assert _kinds(sol) == [(0, "slide_start")]
+    # Measured: event 1.3e-15, x(1) exactly 0 (sliding xdot = 0 is exact).
+    assert abs(sol.events[0].t - 1.0 / 3.0) <= EXACT_TOL
+    assert abs(sol.x_final[0]) <= EXACT_TOL
+    np.testing.assert_allclose(sol.event_times("slide_start"), [1.0 / 3.0], atol=EXACT_TOL)
+    assert sol.event_times("crossing").size == 0
+
+
+# -- 3. tangential exit ---------------------------------------------------------------
+
+
+def _tangential_model() -> FilippovModel:
+    """``x' = v - sign(x)``, ``v' = -1``."""
+    x = ca.SX.sym("x", 2)
+    return FilippovModel(x, c=x[0], fields=[[-1.0, 0.0], [1.0, 0.0]], f0=ca.vertcat(x[1], -1.0))
+
+
+def test_tangential_exit_is_located_by_the_equivalent_control() -> None:
+    # x = 1 - t/2 - t^2/2 hits 0 at t = 1 with v = -1/2: fields -3/2 and +1/2
+    # point at x = 0, so it slides with alpha = (1 + v)/2 until v = -1 at
+    # t = 3/2. Then x = -(t - 3/2)^2 / 2: x(2) = -1/8, v(2) = -3/2. The exit
+    # is tangential (x leaves 0 quadratically); c would locate it only to
+    # ~sqrt(1e-16), alpha locates it to rounding.
+    sol = reference_solution(_tangential_model(), [1.0, 0.5], 2.0)
+    assert _kinds(sol) == [(0, "slide_start"), (0, "slide_end")]
+    # Measured: events 0 and 1.6e-15, x(2) 8e-16.
+    np.testing.assert_allclose([e.t for e in sol.events], [1.0, 1.5], rtol=0, atol=EXACT_TOL)
+    np.testing.assert_allclose(sol.x_final, [-0.125, -1.5], rtol=0, atol=EXACT_TOL)
+    # Dense output inside the sliding segment and after the exit.
+    np.testing.assert_allclose(sol.state_at(1.25), [0.0, -0.75], rtol=0, atol=EXACT_TOL)
+    np.testing.assert_allclose(sol.state_at(1.75), [-0.03125, -1.25], rtol=0, atol=EXACT_TOL)
+
+
+def test_event_cap_raises(monkeypatch: pytest.MonkeyPatch) -> None:
+    # Two events happen; a cap of one must stop with a message, not truncate.
+    monkeypatch.setattr(reference, "MAX_EVENTS", 1)
+    with pytest.raises(RuntimeError, match="MAX_EVENTS"):
+        reference_solution(_tangential_model(), [1.0, 0.5], 2.0)
+
+
+# -- 4. spiral -----------------------------------------------------------------------
+
+
+def _spiral_exact(t: float) -> np.ndarray:
+    # Radius e^(t - 1), clockwise at 2 pi inside the circle, counter-clockwise outside.
+    phi = -2 * math.pi * t if t <= 1.0 else -2 * math.pi + 2 * math.pi * (t - 1.0)
+    return math.exp(t - 1.0) * np.array([math.cos(phi), math.sin(phi)])
+
+
+def test_spiral_crossing() -> None:
+    x = ca.SX.sym("x", 2)
+    two_pi = 2 * math.pi
+    A1 = ca.DM([[1, two_pi], [-two_pi, 1]])
+    A2 = ca.DM([[1, -two_pi], [two_pi, 1]])
+    model = FilippovModel(x, c=x[0] ** 2 + x[1] ** 2 - 1, fields=[A2 @ x, A1 @ x])
+    sol = reference_solution(model, [math.exp(-1.0), 0.0], math.pi / 2)
+    assert _kinds(sol) == [(0, "crossing")]
+    # Not polynomial: the error is the integrator's, rtol = atol = 1e-13
+    # accumulated over ~70 steps of a solution growing like e^t (measured:
+    # event 1.2e-13, x 2.6e-12, dense output 2.7e-12). 1e-11 / 2e-11 leave
+    # a decade of margin.
+    assert abs(sol.events[0].t - 1.0) <= 1e-11
+    np.testing.assert_allclose(
+        sol.x_final, [-1.5974603774506981, -0.7614936206060115], rtol=0, atol=2e-11
+    )
+    for t in np.linspace(0.0, math.pi / 2, 13):
+        np.testing.assert_allclose(sol.state_at(t), _spiral_exact(t), rtol=0, atol=2e-11)
+
+
+# -- 5. two coupled surfaces at once ------------------------------------------------------
+
+
+def _coupled_model() -> FilippovModel:
+    """``q' = -sign(z) + v``, ``v' = (-1, -1)`` with ``z = (q1, q1/2 + q2)``."""
+    x = ca.SX.sym("x", 4)
+    q, v = x[:2], x[2:]
+    e1, e2 = ca.DM([1, 0, 0, 0]), ca.DM([0, 1, 0, 0])
+    return FilippovModel(
+        x,
+        subsystems=[(q[0], [-e1, e1]), (0.5 * q[0] + q[1], [-e2, e2])],
+        f0=ca.vertcat(v, -1.0, -1.0),
+    )
+
+
+def test_two_coupled_surfaces() -> None:
+    # q' = -sign(z) + v with z = (q1, q1/2 + q2), v' = (-1, -1). The surface
+    # normals are not orthogonal, so the 2x2 equivalent-control system
+    # grad z . (f+ - f-) = [[-2, 0], [-1, -2]] is coupled. By hand:
+    #   t = 1     z1 = q1 = 1 - t/2 - t^2/2 reaches 0, v1 = -1/2: slides;
+    #   t = 5/4   z2 = 31/32 - 3t^2/4 (t <= 1), then z2' = 1/4 - t: 0 at 5/4,
+    #             v2 = 0: slides on both, alpha = (1 + v)/2;
+    #   t = 3/2   v1 = -1: alpha1 = 0, z1 leaves: z1 = -(t - 3/2)^2 / 2;
+    #   t = 2     alone on z2, alpha2 = (1 + v2 + (1 + v1)/2)/2 reaches 0;
+    #             then z2 = -3/4 (t - 2)^2.
+    # At T = 5/2: q1 = -1/2, z2 = -3/16, so q2 = z2 - q1/2 = 1/16; v = (-2, -5/4).
+    sol = reference_solution(_coupled_model(), [1.0, 15.0 / 32.0, 0.5, 1.25], 2.5)
+    assert _kinds(sol) == [
+        (0, "slide_start"),
+        (1, "slide_start"),
+        (0, "slide_end"),
+        (1, "slide_end"),
+    ]
+    # Measured: events <= 4.5e-16, x(T) <= 4.5e-16.
+    np.testing.assert_allclose(
+        [e.t for e in sol.events], [1.0, 1.25, 1.5, 2.0], rtol=0, atol=EXACT_TOL
+    )
+    np.testing.assert_allclose(sol.x_final, [-0.5, 0.0625, -2.0, -1.25], rtol=0, atol=EXACT_TOL)
+    # On both surfaces q stands still; after the first exit z2 stays 0.
+    np.testing.assert_allclose(sol.state_at(1.4)[:2], [0.0, 0.0], rtol=0, atol=EXACT_TOL)
+    np.testing.assert_allclose(sol.state_at(1.7)[:2], [-0.02, 0.01], rtol=0, atol=EXACT_TOL)
+    np.testing.assert_allclose(sol.event_times(subsystem=1), [1.25, 2.0], rtol=0, atol=EXACT_TOL)
+
+
+# -- 6. piecewise-constant controls ------------------------------------------------------
+
+
+def test_piecewise_constant_controls() -> None:
+    # xdot = u + 1 (x > 0), u + 3 (x < 0), x0 = -1, u = 0, -2, 1 on thirds of [0, 3/2]:
+    #   [0, 1/2]   u = 0: crosses at 1/3, x(1/2) = 1/6;
+    #   [1/2, 1]   u = -2: xdot = -1 above, +1 below: back to 0 at 2/3, slides;
+    #   [1, 3/2]   u = 1: xdot = 2 and 4, the equivalent control would be 2 > 1,
+    #              so sliding ends at the control change: x = 2 (t - 1), x(3/2) = 1.
+    sol = reference_solution(
+        _scalar_model(1.0, 3.0, with_control=True), -1.0, 1.5, u=[[0], [-2], [1]]
+    )
+    assert _kinds(sol) == [(0, "crossing"), (0, "slide_start"), (0, "slide_end")]
+    # Measured: events 1.3e-15, x(T) 4.4e-16.
+    np.testing.assert_allclose(
+        [e.t for e in sol.events], [1.0 / 3.0, 2.0 / 3.0, 1.0], rtol=0, atol=EXACT_TOL
+    )
+    assert abs(sol.x_final[0] - 1.0) <= EXACT_TOL
+    assert abs(sol.state_at(0.5)[0] - 1.0 / 6.0) <= EXACT_TOL
+    # A constant control of shape (n_u,) is one interval: xdot = 1 below, -1
+    # above, so x = t - 1 slides from t = 1 on.
+    const = reference_solution(_scalar_model(1.0, 3.0, with_control=True), -1.0, 1.5, u=[-2.0])
+    assert _kinds(const) == [(0, "slide_start")]
+    assert abs(const.events[0].t - 1.0) <= EXACT_TOL
+    assert abs(const.x_final[0]) <= EXACT_TOL
+
+
+def test_crossing_exactly_at_a_control_change() -> None:
+    # The crossing at t = 1/3 falls on a control boundary (u = 0 throughout,
+    # N = 3): whichever side of the boundary the root lands on, the crossing
+    # is reported once and does not retrigger. Measured: 0 and 3.3e-16.
+    model = _scalar_model(1.0, 3.0, with_control=True)
+    sol = reference_solution(model, -1.0, 1.0, u=np.zeros((3, 1)))
+    assert _kinds(sol) == [(0, "crossing")]
+    assert abs(sol.events[0].t - 1.0 / 3.0) <= EXACT_TOL
+    assert abs(sol.x_final[0] - 2.0 / 3.0) <= EXACT_TOL
+
+
+def test_start_on_two_surfaces() -> None:
+    # The coupled model of test 5 from q = 0, v = (1/2, 0): both surfaces
+    # attract, so it slides on both from t = 0 (not an event), with
+    # alpha = (1 + v)/2. z2 leaves at t = 1 (v2 = -1), z1 at t = 3/2; then
+    # q1 = -(t - 3/2)^2 / 2 and q2 = -(t - 1)^2 / 2 (q2' = 1 + v2 after t = 1).
+    # Measured: events 1.6e-15, x(2) 4.4e-16.
+    sol = reference_solution(_coupled_model(), [0.0, 0.0, 0.5, 0.0], 2.0)
+    assert _kinds(sol) == [(1, "slide_end"), (0, "slide_end")]
+    np.testing.assert_allclose([e.t for e in sol.events], [1.0, 1.5], rtol=0, atol=EXACT_TOL)
+    np.testing.assert_allclose(sol.x_final, [-0.125, -0.5, -1.5, -2.0], rtol=0, atol=EXACT_TOL)
+
+
+# -- 7. the lecture's sliding-mode system ------------------------------------------------
+
+LECTURE_U = np.array(
+    [
+        (-0.1463, -0.2065),
+        (-0.2165, -0.3056),
+        (-0.3907, -0.5514),
+        (-0.7523, -0.8719),
+        (-0.7092, -0.4792),
+        (-0.2038, -0.1377),
+    ]
+)
+LECTURE_X0 = np.array([2 * math.pi / 3, math.pi / 3, 0.0, 0.0])
+
+
+def test_lecture_sliding_mode_events() -> None:
+    sol = reference_solution(sliding_mode_model(), LECTURE_X0, 4.0, u=LECTURE_U)
+    # Order: slide on c2, then on both, then leave c2, then c1.
+    assert _kinds(sol) == [
+        (1, "slide_start"),
+        (0, "slide_start"),
+        (1, "slide_end"),
+        (0, "slide_end"),
+    ]
+    # The independent check gives the exits to 6 decimals: 5e-6 is their
+    # rounding (5e-7) with margin. Measured: 1.3e-7 and 3.8e-8.
+    assert abs(sol.event_times("slide_end", 1)[0] - 2.333754) <= 5e-6
+    assert abs(sol.event_times("slide_end", 0)[0] - 2.667170) <= 5e-6
+    assert np.all(np.diff(sol.event_times()) > 0)
+
+
+def test_lecture_sliding_mode_tolerance_consistency() -> None:
+    # Self-consistency: 100x looser tolerances move nothing beyond 1e-9
+    # (measured 2e-15 in x_final and 9e-16 in the event times, since the
+    # dynamics are nearly polynomial in each mode).
+    tight = reference_solution(sliding_mode_model(), LECTURE_X0, 4.0, u=LECTURE_U)
+    loose = reference_solution(
+        sliding_mode_model(), LECTURE_X0, 4.0, u=LECTURE_U, rtol=1e-11, atol=1e-11
+    )
+    assert _kinds(tight) == _kinds(loose)
+    np.testing.assert_allclose(tight.x_final, loose.x_final, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(tight.event_times(), loose.event_times(), rtol=0, atol=1e-9)
+
+
+# -- 8. bad input ----------------------------------------------------------------------
+
+
+def test_model_outside_the_scalar_class() -> None:
+    x = ca.SX.sym("x", 2)
+    two_c = FilippovModel(x, c=x, fields=[[1, 0], [0, 1], [-1, 0], [0, -1]])
+    with pytest.raises(ValueError, match=r"model: subsystem 0 has 2 switching functions"):
+        reference_solution(two_c, [1.0, 1.0], 1.0)
+    three_fields = FilippovModel(
+        x, c=x, fields=[[1, 0], [0, 1], [-1, 0]], S=[[1, 1], [1, -1], [-1, 1]]
+    )
+    with pytest.raises(ValueError, match=r"model: .* 3 fields"):
+        reference_solution(three_fields, [1.0, 1.0], 1.0)
+    # The offending subsystem is named when the others are fine.
+    mixed = FilippovModel(x, subsystems=[(x[0], [[1, 0], [-1, 0]]), (x, [[1, 0]] * 4)])
+    with pytest.raises(ValueError, match=r"model: subsystem 1"):
+        reference_solution(mixed, [1.0, 1.0], 1.0)
+    with pytest.raises(ValueError, match=r"^model:"):
+        reference_solution("not a model", [1.0], 1.0)  # type: ignore[arg-type]
+
+
+def test_bad_arrays_and_numbers() -> None:
+    model = _scalar_model(1.0, 3.0, with_control=True)
+    with pytest.raises(ValueError, match=r"^x0: expected shape \(1,\)"):
+        reference_solution(model, [1.0, 2.0], 1.0)
+    with pytest.raises(ValueError, match=r"^x0: entries must be finite"):
+        reference_solution(model, [math.nan], 1.0)
+    with pytest.raises(ValueError, match=r"^t_final:"):
+        reference_solution(model, [-1.0], math.inf)
+    with pytest.raises(ValueError, match=r"^t_final:"):
+        reference_solution(model, [-1.0], 0.0)
+    with pytest.raises(ValueError, match=r"^u: entries must be finite"):
+        reference_solution(model, [-1.0], 1.0, u=[[0.0], [math.inf]])
+    with pytest.raises(ValueError, match=r"^u: expected shape"):
+        reference_solution(model, [-1.0], 1.0, u=np.zeros((2, 2)))
+    with pytest.raises(ValueError, match=r"^rtol:"):
+        reference_solution(model, [-1.0], 1.0, rtol=1e-16)
+    with pytest.raises(ValueError, match=r"^atol:"):
+        reference_solution(model, [-1.0], 1.0, atol=-1.0)
+    sol = reference_solution(model, [-1.0], 1.0)
+    with pytest.raises(ValueError, match=r"^t:"):
+        sol.state_at(1.5)
+    with pytest.raises(ValueError, match=r"^kind:"):
+        sol.event_times("bounce")
+
+
+def test_event_is_a_value() -> None:
+    # Events are frozen and compare by value, so tests can match them directly.
+    event = ReferenceEvent(0.5, 0, "crossing")
+    assert event == ReferenceEvent(0.5, 0, "crossing")
+    with pytest.raises(AttributeError):
+        event.t = 1.0  # type: ignore[misc]
