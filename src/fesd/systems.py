@@ -15,7 +15,7 @@ import numpy as np
 
 from fesd.model import FilippovModel
 
-__all__ = ["SYSTEMS", "Benchmark", "crossing", "sliding", "spiral", "system"]
+__all__ = ["SYSTEMS", "Benchmark", "crossing", "sliding", "sliding_exit", "spiral", "system"]
 
 
 @dataclass(frozen=True)
@@ -101,9 +101,42 @@ def spiral(t_final: float = math.pi / 2) -> Benchmark:
     )
 
 
+def sliding_exit(t_final: float = 2.0) -> Benchmark:
+    """``x' = v - sign(x)``, ``v' = -1``, ``(x, v)(0) = (1, 0.5)``: slides on ``x = 0`` from
+    ``t = 1`` until ``v`` reaches ``-1`` at ``t = 1.5`` (a tangential exit); ``x(2) = -1/8``."""
+    xv = ca.SX.sym("x", 2)
+    model = FilippovModel(
+        xv,
+        c=xv[0],
+        fields=[ca.vertcat(-1.0, 0.0), ca.vertcat(1.0, 0.0)],
+        f0=ca.vertcat(xv[1], -1.0),
+        name="sliding_exit",
+    )
+
+    def exact(t: float) -> np.ndarray:
+        v = 0.5 - t
+        if t <= 1.0:
+            return np.array([1.0 - 0.5 * t - 0.5 * t**2, v])
+        if t <= 1.5:
+            return np.array([0.0, v])
+        # Leaves into x < 0 with x' = v + 1 = 1.5 - t: only at second order in time.
+        return np.array([-0.5 * (t - 1.5) ** 2, v])
+
+    return Benchmark(
+        "sliding_exit",
+        sliding_exit.__doc__ or "",
+        model,
+        np.array([1.0, 0.5]),
+        t_final,
+        np.array([1.0, 1.5]),
+        exact,
+    )
+
+
 SYSTEMS: dict[str, Callable[[], Benchmark]] = {
     "crossing": crossing,
     "sliding": sliding,
+    "sliding_exit": sliding_exit,
     "spiral": spiral,
 }
 
