@@ -30,7 +30,7 @@ __all__ = ["StewartReformulation"]
 _INF = float("inf")
 # Keeps the 0/1 indicators of the exit condition defined where both of their
 # terms vanish (degenerate points); far below any multiplier FESD resolves.
-_TINY = 1e-14
+_TINY = 1e-30
 
 
 class StewartReformulation(Reformulation):
