@@ -68,6 +68,8 @@ Result fields (one JSON object)::
     constraint_violation         max violation of the NLP's g at the returned point (the
                                  relaxed complementarity rows at the last sigma included)
     terminal_error_nlp           max |q(T) - q_target| of the NLP's own discrete trajectory
+                                 (not a referee: ocp_vs_nosnoc.py judges the controls
+                                 with fesd.reference)
     u                   optimal control per stage (N_stages x n_u)
     t_stage_boundaries, x_stage_boundaries   states at the control stage boundaries
     h, t_grid, h_min, switch_times (theta jumps > 0.1 across finite-element boundaries)

@@ -23,14 +23,15 @@ rho_h = 1); both with its default cross complementarity and homotopy, comp_tol =
 For every run the table shows the wall time (best of R repeats of the solve, the one-time
 build excluded), the build time and the first-call total, the cost, the complementarity
 residual, the constraint violation, NLP solves and IPOPT iterations, and the terminal error
-``max |q(4) - q_target|`` after *re-simulating* the optimal controls with fesd's own
-simulator on a 40x finer grid (Radau IIA n_s = 4), the same re-simulation for both
-packages; also the ratio nosnoc wall / fesd wall.
+``max |q(4) - q_target|`` when the optimal controls are applied to the independent
+event-driven reference integrator ``fesd.reference`` (SciPy DOP853 at rtol = atol = 1e-13
+between events, exact event location, sliding by equivalent control), the same referee for
+both packages: fesd's own simulator never judges fesd's controls. Also the exact cost of the
+controls (closed form) and the ratio nosnoc wall / fesd wall.
 
 Usage::
 
-    python benchmarks/ocp_vs_nosnoc.py [--repeats R] [--json out.json]
-                                       [--resim-refine K] [--check-refine K2]
+    python benchmarks/ocp_vs_nosnoc.py [--repeats R] [--json out.json] [--check-tol TOL]
 
 Set ``NOSNOC_PYTHON`` to an interpreter that already has nosnoc 0.2.0 to skip the venv.
 The report goes to stdout, progress messages to stderr. The report layout, environment
@@ -51,6 +52,7 @@ import casadi as ca
 import numpy as np
 
 import fesd
+from fesd.reference import reference_solution
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from nosnoc_venv import NosnocRunError, run_nosnoc  # noqa: E402
@@ -85,14 +87,12 @@ C_A = 0.15  # c1 = q1 + C_A q2^2
 C_B = 0.05  # c2 = C_B q1^3 + q2
 COMP_TOL = 1e-9
 
-#: Re-simulation: fesd.simulate, Radau IIA with this many stages and elements per step, on a
-#: grid ``refine`` times finer than the control grid.
-RESIM_STAGES = 4
-RESIM_ELEMENTS = 2
-RESIM_REFINE = 40
-CHECK_REFINE = 80
-#: The re-simulated terminal error counts as grid-converged when K and K2 agree this well.
-RESIM_AGREEMENT = 1e-9
+#: Referee: fesd.reference.reference_solution (event-driven DOP853) at these tolerances, and
+#: a check run at the looser CHECK_TOL (rtol = atol) to show the referee's own accuracy.
+REF_TOL = 1e-13
+CHECK_TOL = 1e-11
+#: The reference's terminal error counts as converged when both tolerances agree this well.
+REF_AGREEMENT = 1e-9
 
 
 def problem_data() -> dict[str, Any]:
@@ -159,8 +159,8 @@ class Row:
     terminal_error_nlp: float | None = None
     u: list[list[float]] = field(default_factory=list)
     x_stage_boundaries: list[list[float]] = field(default_factory=list)
-    resim: dict[str, Any] = field(default_factory=dict)
-    resim_check: dict[str, Any] = field(default_factory=dict)
+    ref: dict[str, Any] = field(default_factory=dict)
+    ref_check: dict[str, Any] = field(default_factory=dict)
     ratio: float | None = None
     details: dict[str, Any] = field(default_factory=dict)
 
@@ -358,65 +358,74 @@ def run_nosnoc_case(case: Case, config: str, label: str, repeats: int, python: P
     )
 
 
-# ----------------------------------------------------------------------------- re-simulation
+# ----------------------------------------------------------------------------- referee
 
 
-def resimulate(model: fesd.FilippovModel, u: np.ndarray, refine: int) -> dict[str, Any]:
-    """Simulate the piecewise-constant controls ``u`` with fesd on a ``refine``x finer grid."""
+def exact_cost(u: np.ndarray) -> float:
+    """``int_0^T u'u + v'v dt`` of piecewise-constant controls, in closed form.
+
+    ``v' = u`` does not depend on the switching, so ``v`` is piecewise linear in ``t``
+    (from ``v(0) = X0[2:]``) and the integral is a sum of exact per-interval terms.
+    """
+    u = np.asarray(u, dtype=float)
+    h = T_FINAL / len(u)
+    v = X0[2:].astype(float).copy()
+    total = 0.0
+    for u_k in u:
+        # int_0^h |u_k|^2 + |v + u_k s|^2 ds
+        total += h * (u_k @ u_k) + h * (v @ v) + h**2 * (v @ u_k) + h**3 / 3.0 * (u_k @ u_k)
+        v = v + h * u_k
+    return float(total)
+
+
+def reference_check(model: fesd.FilippovModel, u: np.ndarray, tol: float) -> dict[str, Any]:
+    """Apply the piecewise-constant controls ``u`` to the reference integrator (rtol=atol=tol).
+
+    The same referee for every package's controls: ``fesd.reference.reference_solution``,
+    which shares nothing with fesd's discretisation but the model.
+    """
     u = np.asarray(u, dtype=float)
     n = len(u)
-    t0 = time.perf_counter()
-    sim = fesd.simulate(
-        model,
-        X0,
-        T_FINAL,
-        n * refine,
-        u=np.repeat(u, refine, axis=0),
-        scheme="radau_iia",
-        n_stages=RESIM_STAGES,
-        n_elements=RESIM_ELEMENTS,
-        comp_tol=COMP_TOL,
-    )
-    elapsed = time.perf_counter() - t0
-    reached = bool(sim.success and math.isclose(sim.t[-1], T_FINAL, rel_tol=1e-9))
     out: dict[str, Any] = {
-        "refine": refine,
-        "ok": reached,
-        "status": sim.status,
-        "message": sim.message,
-        "t_reached": float(sim.t[-1]),
-        "x_final": np.asarray(sim.x[-1], dtype=float).tolist(),
-        "time_s": elapsed,
-        "nlp_solves": int(sim.nlp_solves),
-        "switch_times": np.asarray(sim.switch_times, dtype=float).tolist(),
+        "integrator": "fesd.reference.reference_solution (event-driven DOP853)",
+        "tol": tol,
+        "ok": False,
+        "message": "",
+        "x_final": None,
+        "time_s": None,
+        "events": [],
         "terminal_error": None,
-        "cost": None,
+        "cost": exact_cost(u),
         "x_stage_boundaries": None,
     }
-    if reached:
-        out["terminal_error"] = float(np.max(np.abs(sim.x[-1][:2] - Q_TARGET)))
-        out["x_stage_boundaries"] = stage_boundary_states(sim.t, sim.x, T_FINAL, n).tolist()
-        # int u'u + v'v dt of the re-simulated trajectory, by the simulator's quadrature
-        b = np.asarray(fesd.tableau("radau_iia", RESIM_STAGES).b, dtype=float)
-        v_stages = np.asarray(sim.x_stages, dtype=float)[:, :, 2:]
-        int_vv = float(np.sum(np.asarray(sim.h) * (np.sum(v_stages**2, axis=2) @ b)))
-        int_uu = float(np.sum(u**2) * T_FINAL / n)
-        out["cost"] = int_uu + int_vv
+    t0 = time.perf_counter()
+    try:
+        sol = reference_solution(model, X0, T_FINAL, u=u, rtol=tol, atol=tol)
+    except (RuntimeError, ValueError) as err:
+        out["message"] = str(err)
+        return out
+    out["time_s"] = time.perf_counter() - t0
+    out["ok"] = True
+    out["x_final"] = np.asarray(sol.x_final, dtype=float).tolist()
+    out["events"] = [{"t": e.t, "subsystem": e.subsystem, "kind": e.kind} for e in sol.events]
+    out["terminal_error"] = float(np.max(np.abs(sol.x_final[:2] - Q_TARGET)))
+    t_b = np.linspace(0.0, T_FINAL, n + 1)
+    out["x_stage_boundaries"] = [np.asarray(sol.state_at(t), dtype=float).tolist() for t in t_b]
     return out
 
 
-def add_resimulations(rows: list[Row], model: fesd.FilippovModel, refine: int, check: int):
+def add_reference_checks(rows: list[Row], model: fesd.FilippovModel, check_tol: float) -> None:
     for row in rows:
         if not row.u:
             continue
-        progress(PROG, f"  re-simulating {row.package} {row.config} (x{refine})")
-        row.resim = resimulate(model, np.asarray(row.u), refine)
-        if row.resim["ok"] and row.x_stage_boundaries:
-            dev = np.asarray(row.x_stage_boundaries) - np.asarray(row.resim["x_stage_boundaries"])
-            row.resim["max_dev_stage_boundaries"] = float(np.max(np.abs(dev)))
-        if check:
-            progress(PROG, f"  re-simulating {row.package} {row.config} (x{check}, check)")
-            row.resim_check = resimulate(model, np.asarray(row.u), check)
+        progress(PROG, f"  reference solution of {row.package} {row.config} (tol {REF_TOL:.0e})")
+        row.ref = reference_check(model, np.asarray(row.u), REF_TOL)
+        if row.ref["ok"] and row.x_stage_boundaries:
+            dev = np.asarray(row.x_stage_boundaries) - np.asarray(row.ref["x_stage_boundaries"])
+            row.ref["max_dev_stage_boundaries"] = float(np.max(np.abs(dev)))
+        if check_tol:
+            progress(PROG, f"  reference check of {row.package} {row.config} (tol {check_tol:.0e})")
+            row.ref_check = reference_check(model, np.asarray(row.u), check_tol)
 
 
 # ----------------------------------------------------------------------------- report
@@ -434,19 +443,19 @@ TABLE = Table(
     ("viol", ">", 7),
     ("NLPs", ">", 5),
     ("IPOPT it", ">", 8),
-    ("resim err", ">", 9),
+    ("ref err", ">", 9),
     ("check err", ">", 9),
-    ("resim cost", ">", 10),
+    ("exact cost", ">", 10),
     ("nosnoc/fesd", ">", 11),
 )
 
 
-def _resim_cell(resim: dict[str, Any]) -> str:
-    if not resim:
+def _ref_cell(ref: dict[str, Any]) -> str:
+    if not ref:
         return "-"
-    if not resim["ok"]:
-        return f"fail@{resim['t_reached']:.2f}"
-    return f"{resim['terminal_error']:.1e}"
+    if not ref["ok"]:
+        return "failed"
+    return f"{ref['terminal_error']:.1e}"
 
 
 def format_row(row: Row) -> str:
@@ -466,9 +475,9 @@ def format_row(row: Row) -> str:
         fmt(row.violation, ".0e"),
         nlps,
         fmt(row.ipopt_iterations, "d"),
-        _resim_cell(row.resim),
-        _resim_cell(row.resim_check),
-        fmt(row.resim.get("cost") if row.resim else None, ".5f"),
+        _ref_cell(row.ref),
+        _ref_cell(row.ref_check),
+        fmt(row.ref.get("cost") if row.ref else None, ".5f"),
         ratio,
     ]
     return TABLE.line(cells)
@@ -485,9 +494,9 @@ def _flags(row: Row) -> list[str]:
         out.append(f"  ! {name}: constraint violation {row.violation:.2e} at the returned point")
     if row.counts_consistent is False:
         out.append(f"  ! {name}: NLP/IPOPT counts differ between repeats")
-    for label, resim in (("re-simulation", row.resim), ("check re-simulation", row.resim_check)):
-        if resim and not resim["ok"]:
-            out.append(f"  ! {name}: {label} x{resim['refine']} failed: {resim['message']}")
+    for label, ref in (("reference solution", row.ref), ("reference check", row.ref_check)):
+        if ref and not ref["ok"]:
+            out.append(f"  ! {name}: {label} (tol {ref['tol']:.0e}) failed: {ref['message']}")
     return out
 
 
@@ -500,8 +509,9 @@ def report(env: dict[str, Any], cases: list[dict[str, Any]], args: argparse.Name
     title = "fesd vs nosnoc_py: sliding-mode optimal control benchmark"
     out = header_lines(title, env, args.repeats, show_load=True)
     out += [
-        f"resim   fesd.simulate radau_iia n_s={RESIM_STAGES}, {RESIM_ELEMENTS} elements/step, "
-        f"{args.resim_refine} (check: {args.check_refine or '-'}) steps per control interval",
+        f"referee fesd.reference (event-driven DOP853, independent of fesd's discretisation), "
+        f"rtol = atol = {REF_TOL:.0e} (check: {fmt(args.check_tol or None, '.0e', '-')}), "
+        "the same for both packages",
         "",
     ]
     for c in cases:
@@ -560,30 +570,29 @@ def notes(cases: list[dict[str, Any]], args: argparse.Namespace) -> list[str]:
     check_lines = []
     for c in cases:
         for r in c["rows"]:
-            a, b = r.resim, r.resim_check
+            a, b = r.ref, r.ref_check
             if not a or not b:
                 continue
             name = f"{c['case']['name']} {r.package} {r.config.split(' ')[0]}"
             if a["ok"] and b["ok"]:
                 d = abs(a["terminal_error"] - b["terminal_error"])
                 dq = float(np.max(np.abs(np.subtract(a["x_final"][:2], b["x_final"][:2]))))
-                verdict = "agree" if max(d, dq) <= RESIM_AGREEMENT else "do NOT agree"
+                verdict = "agree" if max(d, dq) <= REF_AGREEMENT else "do NOT agree"
                 check_lines.append(
-                    f"{name}: |err_{a['refine']} - err_{b['refine']}| = {d:.1e}, "
-                    f"max|q_{a['refine']}(4) - q_{b['refine']}(4)| = {dq:.1e} ({verdict} "
-                    f"to {RESIM_AGREEMENT:.0e})"
+                    f"{name}: |err(tol {a['tol']:.0e}) - err(tol {b['tol']:.0e})| = {d:.1e}, "
+                    f"max|dq(4)| = {dq:.1e} ({verdict} to {REF_AGREEMENT:.0e})"
                 )
             else:
                 check_lines.append(
-                    f"{name}: x{a['refine']} {'ok' if a['ok'] else 'failed'}, "
-                    f"x{b['refine']} {'ok' if b['ok'] else 'failed'}"
+                    f"{name}: tol {a['tol']:.0e} {'ok' if a['ok'] else 'failed'}, "
+                    f"tol {b['tol']:.0e} {'ok' if b['ok'] else 'failed'}"
                 )
     dev_lines = [
         f"{c['case']['name']} {r.package} {r.config.split(' ')[0]}: "
-        f"{r.resim['max_dev_stage_boundaries']:.1e}"
+        f"{r.ref['max_dev_stage_boundaries']:.1e}"
         for c in cases
         for r in c["rows"]
-        if r.resim.get("max_dev_stage_boundaries") is not None
+        if r.ref.get("max_dev_stage_boundaries") is not None
     ]
     bullets = [
         "Compared: the same OCP data (dynamics, c(q), x(0), target, bounds, cost, T = 4, six "
@@ -602,8 +611,9 @@ def notes(cases: list[dict[str, Any]], args: argparse.Namespace) -> list[str]:
         "with perf_counter; runs are sequential.",
         "cost: int u'u + v'v dt as written, by each package's own RK quadrature on its own "
         "grid (for nosnoc without its step-equilibration penalty, which is in the JSON as "
-        "step_equilibration_penalty). resim cost: the same integral along the re-simulated "
-        "trajectory (u'u exact, v'v by the simulator's quadrature) - a common yardstick.",
+        "step_equilibration_penalty). exact cost: the same integral for the returned controls "
+        "in closed form (v' = u does not depend on the switching, so v is piecewise linear and "
+        "v'v piecewise quadratic) - a common yardstick free of either package's grid.",
         "comp own: each package's own complementarity measure at the returned point: fesd's "
         "max_i min(|G_i|, |H_i|) of its exact MPCC; nosnoc's comp_res = max over the "
         "cross-complementarity PRODUCTS theta*lambda. comp min: max_i min(|G_i|, |H_i|) "
@@ -631,14 +641,16 @@ def notes(cases: list[dict[str, Any]], args: argparse.Namespace) -> list[str]:
         "and u entered in both subsystems' fields, i.e. v' = 2u); here the lecture's data "
         "are used for both packages. With DIFFERENTIAL, nosnoc bounds v only at finite-element "
         "ends; fesd and nosnoc INTEGRAL bound every stage value too.",
-        f"resim err: max|q(4) - q_target| after re-simulating each package's optimal controls "
-        f"with fesd.simulate (radau_iia, n_s={RESIM_STAGES}, {RESIM_ELEMENTS} elements per "
-        f"step, {args.resim_refine} steps per control interval, comp_tol 1e-9), identical for "
-        f"both packages. check err: the same with {args.check_refine or '-'} steps per "
-        "interval. 'fail@t' = the re-simulation stopped at time t (a failed step).",
-        "Grid check of the re-simulation: " + ("; ".join(check_lines) or "not run") + ".",
+        "ref err: max|q(4) - q_target| when each package's optimal controls are applied to "
+        "the independent reference integrator fesd.reference.reference_solution (SciPy DOP853 "
+        f"between events at rtol = atol = {REF_TOL:.0e}, events located exactly on its dense "
+        "output, sliding by equivalent control; it shares nothing with fesd's discretisation "
+        "but the model), identical for both packages: fesd's own simulator is never the "
+        f"referee. check err: the same at rtol = atol = {fmt(args.check_tol or None, '.0e', '-')}"
+        ". 'failed' = the reference integration raised (message in the flags).",
+        "Tolerance check of the reference: " + ("; ".join(check_lines) or "not run") + ".",
         "Max deviation between each package's own state at the 7 control-interval boundaries "
-        "and the re-simulated one (consistency of the two models): "
+        "and the reference solution's (consistency of the discrete and true trajectories): "
         + ("; ".join(dev_lines) or "n/a")
         + ".",
         "nosnoc_py 0.2.0 is a yardstick only: it is not a dependency of fesd; it runs in its "
@@ -663,7 +675,7 @@ def run_case(case: Case, args: argparse.Namespace, python: Path) -> dict[str, An
         if row.wall_s is not None and fesd_wall:
             row.ratio = row.wall_s / fesd_wall
     model, *_ = sliding_mode_model()
-    add_resimulations(rows, model, args.resim_refine, args.check_refine)
+    add_reference_checks(rows, model, args.check_tol)
     return {"case": asdict(case), "rows": rows}
 
 
@@ -678,23 +690,18 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         f"solves per run, the best time is reported (default {DEFAULT_REPEATS})",
     )
     parser.add_argument(
-        "--resim-refine",
-        type=int,
-        default=RESIM_REFINE,
-        help=f"re-simulation steps per control interval (default {RESIM_REFINE})",
-    )
-    parser.add_argument(
-        "--check-refine",
-        type=int,
-        default=CHECK_REFINE,
-        help=f"steps per control interval of the check re-simulation, 0 = skip "
-        f"(default {CHECK_REFINE})",
+        "--check-tol",
+        type=float,
+        default=CHECK_TOL,
+        help=f"rtol = atol of the check run of the reference integrator, 0 = skip "
+        f"(default {CHECK_TOL:.0e}; the referee itself runs at {REF_TOL:.0e})",
     )
     add_json_argument(parser)
     args = parser.parse_args(argv)
     check_repeats(parser, args.repeats)
-    if args.resim_refine < 1 or args.check_refine < 0:
-        parser.error("--resim-refine must be >= 1 and --check-refine >= 0")
+    min_tol = 100 * np.finfo(float).eps  # DOP853 cannot honour less (fesd.reference)
+    if not (args.check_tol == 0 or min_tol <= args.check_tol < 1):
+        parser.error(f"--check-tol must be 0 (skip) or in [{min_tol:.2e}, 1)")
     return args
 
 
@@ -710,11 +717,12 @@ def main(argv: list[str] | None = None) -> int:
         payload = {
             "environment": env,
             "repeats": args.repeats,
-            "resim": {
-                "stages": RESIM_STAGES,
-                "elements": RESIM_ELEMENTS,
-                "refine": args.resim_refine,
-                "check_refine": args.check_refine,
+            "reference": {
+                "integrator": "fesd.reference.reference_solution (event-driven DOP853)",
+                "rtol": REF_TOL,
+                "atol": REF_TOL,
+                "check_tol": args.check_tol or None,
+                "cost": "exact_cost: closed form of int u'u + v'v dt for the controls",
             },
             "problem": {**problem_data(), "n_intervals": N_INTERVALS, "comp_tol": COMP_TOL},
             "cases": cases,

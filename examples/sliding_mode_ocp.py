@@ -9,8 +9,9 @@
 The optimal trajectory reaches sliding modes on the switching surfaces
 c1 = 0 and c2 = 0 and leaves them again. Both methods use 6 control intervals with 2 finite
 elements each (Radau IIA, n_s = 3). Their optimal controls are then applied
-to an accurate fine-grid simulation: the terminal error there shows how well
-each solution really steers the nonsmooth system to the target.
+to an independent event-driven reference integration (`fesd.reference`, not
+fesd's discretisation): the terminal error there shows how well each
+solution really steers the nonsmooth system to the target.
 
 Run:  python examples/sliding_mode_ocp.py [--plot sliding_mode_ocp.png]
 """

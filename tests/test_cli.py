@@ -174,24 +174,27 @@ def test_python_dash_m() -> None:
 
 
 # -- fesd ocp ---------------------------------------------------------------------
-# A coarse re-simulation (--refine 5) and few elements keep these fast; the
-# printed numbers are checked only where they are robust.
+# The printed numbers are checked only where they are robust.
 
 
 def test_ocp_sliding_mode_compares_methods_and_plots(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     path = tmp_path / "sliding_mode.png"
-    assert main(["ocp", "sliding-mode", "--refine", "5", "--plot", str(path)]) == 0
+    assert main(["ocp", "sliding-mode", "--plot", str(path)]) == 0
     out = capsys.readouterr().out
-    for text in ("FESD ", "time stepping ", "terminal error", "switch times", "30 steps"):
+    for text in ("FESD ", "time stepping ", "terminal error (reference)", "switch times"):
         assert text in out
+    # The legend names the referee (was: fesd's own 30-step re-simulation).
+    assert "independent reference integrator fesd.reference" in out
     assert "6 control intervals x 2 elements, radau_iia n_s = 3" in out
     rows = [line.split() for line in out.splitlines() if line.strip().startswith(("FESD", "time"))]
     fesd_row = next(r for r in rows if r[0] == "FESD" and r[1] == "success")
     ts_row = next(r for r in rows if r[:3] == ["time", "stepping", "success"])
-    # Re-simulated, the FESD controls hit the target far better than time stepping's.
-    assert float(fesd_row[3]) < 1e-4 < float(ts_row[4])
+    # By the reference integrator (the referee since fesd's own re-simulation
+    # was retired, so the FESD bound tightens from 1e-4 to 1e-8; measured
+    # 6.7e-16 and 1.6e-3), FESD hits the target, time stepping misses it.
+    assert float(fesd_row[3]) <= 1e-8 < 1e-4 < float(ts_row[4])
     data = path.read_bytes()
     assert data.startswith(PNG_MAGIC) and len(data) > 1000
     assert str(path) in out
@@ -215,6 +218,8 @@ def test_ocp_stewart_anitescu(capsys: pytest.CaptureFixture[str]) -> None:
         (["stewart-anitescu", "--n-intervals", "0"], "n_intervals"),
         (["sliding-mode", "--n-elements", "0"], "n_elements"),
         (["sliding-mode", "--scheme", "nope"], "scheme"),
+        # --refine is gone (the reference integrator has no grid): still a
+        # usage error that names it, for both problems.
         (["sliding-mode", "--refine", "0"], "--refine"),
         (["stewart-anitescu", "--refine", "5"], "--refine"),
         (["sliding-mode", "--plot", "out.pdf"], "--plot"),
@@ -228,6 +233,13 @@ def test_ocp_invalid_values_return_2(
     assert captured.err.startswith("error: ")
     assert name in captured.err
     assert captured.out == ""  # rejected before any computation
+
+
+def test_ocp_refine_is_retired(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["ocp", "sliding-mode", "--refine", "40"]) == 2
+    err = capsys.readouterr().err
+    assert "no longer an option" in err
+    assert "fesd.reference" in err
 
 
 def test_ocp_unknown_problem_is_usage_error(capsys: pytest.CaptureFixture[str]) -> None:

@@ -1,4 +1,4 @@
-"""Optimal control with FESD against analytic optima and re-simulation."""
+"""Optimal control with FESD against analytic optima and the independent reference integrator."""
 
 from __future__ import annotations
 
@@ -9,6 +9,8 @@ import numpy as np
 import pytest
 
 import fesd
+from fesd import ocp_examples
+from fesd.reference import ReferenceSolution, reference_solution
 
 # -- Stewart & Anitescu tutorial OCP (fesd-method.md §8) -------------------------
 
@@ -100,14 +102,11 @@ def _sliding_mode_ocp(method: str) -> tuple[fesd.Ocp, fesd.FilippovModel]:
     return ocp, model
 
 
-def _resimulated_terminal_error(model: fesd.FilippovModel, u: np.ndarray) -> float:
-    # Independent check: fesd's simulation with Radau IIA n_s = 4 on a grid 40
-    # times finer than the OCP's (order 7; refining further changes the
-    # terminal error by < 1e-10).
-    refine = 40
-    sim = fesd.simulate(model, X0, 4.0, len(u) * refine, u=np.repeat(u, refine, axis=0), n_stages=4)
-    assert sim.success, sim.message
-    return float(np.max(np.abs(sim.x[-1][:2] - Q_TARGET)))
+def _reference_terminal_error(model: fesd.FilippovModel, u: np.ndarray) -> float:
+    # Independent referee: the event-driven reference integrator (DOP853 at
+    # rtol = atol = 1e-13, exact event location), never fesd's own simulation.
+    sol = reference_solution(model, X0, 4.0, u=u)
+    return float(np.max(np.abs(sol.x_final[:2] - Q_TARGET)))
 
 
 @pytest.fixture(scope="module")
@@ -116,7 +115,7 @@ def sliding_mode_solutions() -> dict:
     for method in ("fesd", "time_stepping"):
         ocp, model = _sliding_mode_ocp(method)
         result = ocp.solve()
-        out[method] = (result, _resimulated_terminal_error(model, result.u))
+        out[method] = (result, _reference_terminal_error(model, result.u))
     return out
 
 
@@ -124,7 +123,10 @@ def test_sliding_mode_fesd_controls_reach_the_target(sliding_mode_solutions) -> 
     result, error = sliding_mode_solutions["fesd"]
     assert result.success, result.message
     assert result.comp_residual <= 1e-9
-    assert error <= 1e-5
+    # Referee changed from fesd's fine-grid simulation (which allowed 1e-5)
+    # to the reference integrator: measured 6.7e-16, so 1e-8 leaves room for
+    # the NLP tolerance (comp_tol 1e-9) without hiding a wrong sliding mode.
+    assert error <= 1e-8
     # The optimal trajectory slides on both surfaces at times.
     assert result.switch_times.size >= 2
 
@@ -134,6 +136,75 @@ def test_sliding_mode_time_stepping_is_far_worse(sliding_mode_solutions) -> None
     ts_result, ts_error = sliding_mode_solutions["time_stepping"]
     assert ts_result.success, ts_result.message
     assert ts_error >= 100 * fesd_error
+
+
+# -- the flagship comparison (fesd.ocp_examples), judged by the reference -----------
+
+
+@pytest.fixture(scope="module")
+def flagship_rows() -> dict:
+    # The default grid: 6 control intervals x 2 elements, Radau IIA n_s = 3.
+    return {r["method"]: r for r in ocp_examples.compare_sliding_mode()}
+
+
+def test_flagship_terminal_errors_come_from_the_reference(flagship_rows) -> None:
+    fesd_row, ts_row = flagship_rows["fesd"], flagship_rows["time_stepping"]
+    assert fesd_row["options"] == ocp_examples.SLIDING_MODE_DEFAULTS
+    for row in (fesd_row, ts_row):
+        assert row["status"] == "success", row["message"]
+        assert isinstance(row["reference"], ReferenceSolution)
+        # The column is the reference's terminal error, recomputed here from
+        # scratch with fesd.reference (not through ocp_examples).
+        sol = reference_solution(ocp_examples.sliding_mode_model(), X0, 4.0, u=row["result"].u)
+        assert row["terminal_error"] == float(np.max(np.abs(sol.x_final[:2] - Q_TARGET)))
+    # Measured: FESD 6.7e-16 (the grid integrates this trajectory exactly;
+    # what is left is the NLP tolerance), time stepping 1.6e-3.
+    assert fesd_row["terminal_error"] <= 1e-8
+    assert ts_row["terminal_error"] > 1e-4
+
+
+def test_flagship_fesd_switch_times_match_the_reference_events(flagship_rows) -> None:
+    row = flagship_rows["fesd"]
+    # Slide on c2, then c1, leave c2, leave c1: four events, and FESD's
+    # switches land on them (measured 3.9e-13); time stepping's are off the
+    # reference's by up to 0.3 (grid points instead of event times).
+    events = row["reference"].event_times()
+    assert events.size == 4
+    np.testing.assert_allclose(row["switch_times"], events, rtol=0, atol=1e-8)
+    ts = flagship_rows["time_stepping"]
+    assert np.max(np.abs(ts["switch_times"] - ts["reference"].event_times())) > 1e-2
+
+
+def test_flagship_table_names_the_reference(flagship_rows) -> None:
+    text = ocp_examples.format_table(list(flagship_rows.values()))
+    assert ocp_examples.ERROR_COLUMN in text
+    assert "independent reference integrator fesd.reference" in text
+    assert "not to fesd's own simulation" in text
+    assert "By the reference" in text
+
+
+def test_reference_resimulate_checks_the_controls() -> None:
+    model = ocp_examples.sliding_mode_model()
+    with pytest.raises(ValueError, match=r"^u: expected shape \(N, 2\)"):
+        ocp_examples.reference_resimulate(model, X0, 4.0, [0.0, 0.0])
+    sol = ocp_examples.reference_resimulate(model, X0, 4.0, np.zeros((3, 2)))
+    assert isinstance(sol, ReferenceSolution)
+    assert ocp_examples.terminal_error(sol) == float(
+        np.max(np.abs(sol.x_final[:2] - ocp_examples.Q_TARGET))
+    )
+
+
+def test_failed_reference_marks_the_row_failed(monkeypatch: pytest.MonkeyPatch) -> None:
+    def failing(*args, **kwargs):
+        raise RuntimeError("a switching event was missed")
+
+    monkeypatch.setattr(ocp_examples, "reference_resimulate", failing)
+    (row,) = ocp_examples.compare_sliding_mode(("time_stepping",))
+    assert row["status"] == "failed"
+    assert row["message"] == "reference integration failed: a switching event was missed"
+    assert math.isnan(row["terminal_error"])
+    assert row["reference"] is None
+    assert "-" in ocp_examples.format_table([row])
 
 
 # -- time-optimal control with a state-dependent switch ---------------------------

@@ -241,7 +241,8 @@ def _run_simulate(args: argparse.Namespace) -> int:
 #: Built-in optimal control problems: name -> (one-line description, default discretisation).
 OCP_PROBLEMS: dict[str, tuple[str, dict[str, object]]] = {
     "sliding-mode": (
-        "FESD vs standard time stepping on the sliding-mode OCP, controls re-simulated",
+        "FESD vs standard time stepping on the sliding-mode OCP, terminal errors of the "
+        "controls from the independent reference integrator",
         ocp_examples.SLIDING_MODE_DEFAULTS,
     ),
     "stewart-anitescu": (
@@ -290,13 +291,9 @@ def _add_ocp_arguments(parser: argparse.ArgumentParser) -> None:
         help=f"Runge-Kutta scheme, one of {', '.join(SCHEMES)} (default: {sm['scheme']}; "
         f"stewart-anitescu: {sa['scheme']})",
     )
-    r = parser.add_argument_group("re-simulation (sliding-mode)")
-    r.add_argument(
-        "--refine",
-        metavar="N",
-        type=int,
-        help="fine-grid simulation steps per control interval for the terminal error (default: 40)",
-    )
+    # Gone since the terminal error is measured by the reference integrator,
+    # which has no grid to refine; kept hidden to say so instead of "unrecognized".
+    parser.add_argument("--refine", type=int, help=argparse.SUPPRESS)
 
 
 def _grid(cfg: dict[str, object]) -> str:
@@ -330,8 +327,7 @@ def _plot_fesd(result, path: Path, title: str, **labels) -> int:
 
 def _run_sliding_mode(options: dict[str, object], cfg: dict[str, object], plot: Path | None) -> int:
     ex = ocp_examples
-    ocp_options = {k: v for k, v in options.items() if k != "refine"}
-    ex.sliding_mode_ocp(**ocp_options)  # invalid options: ValueError before any output
+    ex.sliding_mode_ocp(**options)  # invalid options: ValueError before any output
     problem = [
         ("minimize", "int_0^4 u'u + v'v dt"),
         ("dynamics", "qdot = -sign(c(q)) + v, vdot = u,  x = (q, v) in R^4, u in R^2"),
@@ -393,14 +389,13 @@ def _run_ocp(args: argparse.Namespace) -> int:
     _check_plot_path(args.plot)
     options = {k: getattr(args, k) for k in _OCP_OPTIONS if getattr(args, k) is not None}
     cfg = {**OCP_PROBLEMS[args.problem][1], **options}
-    if args.problem == "sliding-mode":
-        if args.refine is not None:
-            if args.refine < 1:
-                raise ValueError(f"--refine: expected an integer >= 1, got {args.refine}")
-            options["refine"] = args.refine
-        return _run_sliding_mode(options, cfg, args.plot)
     if args.refine is not None:
-        raise ValueError("--refine: only used by sliding-mode")
+        raise ValueError(
+            "--refine: no longer an option; the sliding-mode terminal error comes from the "
+            "independent reference integrator (fesd.reference), which has no grid to refine"
+        )
+    if args.problem == "sliding-mode":
+        return _run_sliding_mode(options, cfg, args.plot)
     return _run_stewart_anitescu(options, cfg, args.plot)
 
 

@@ -688,6 +688,14 @@ class _Transcription:
             if w_pol is not None:
                 w, polished = w_pol, True
                 message = message + "; finished by a branch solve"
+            else:
+                # Say so: without the branch solve the exact conditions (step
+                # equilibration, exit conditions) hold only as far as they happen to.
+                violation = self.mpcc_exact.constraint_violation(w, p)
+                message = (
+                    message + "; no branch solve succeeded, so exact step equilibration and "
+                    f"exit conditions are not imposed (violation {violation:.1e})"
+                )
         return self._result(w, p, status, message, tuple(stats), polished, t_start)
 
     def _finish(self, w: np.ndarray, p: np.ndarray, options: HomotopyOptions):

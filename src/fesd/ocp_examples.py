@@ -9,8 +9,10 @@
   ``qdot = -sign(c(q)) + v``, ``vdot = u`` with two switching functions; the
   optimal trajectory reaches and leaves sliding modes. `compare_sliding_mode`
   solves it with FESD and standard time stepping on the same grid and
-  applies both optimal controls to an accurate fine-grid simulation
-  (`resimulate`).
+  applies both optimal controls to the independent event-driven reference
+  integrator `fesd.reference` (`reference_resimulate`), which shares no
+  discretisation with fesd: its terminal error is the referee. fesd's own
+  simulation is never used to certify fesd's optimal controls.
 
 Only the public API of fesd is used; the command line (``fesd ocp ...``),
 the examples and the tests share these functions.
@@ -26,13 +28,15 @@ import numpy as np
 
 from fesd.model import FilippovModel
 from fesd.ocp import METHODS, Ocp
-from fesd.results import OcpResult, SimResult
-from fesd.simulate import simulate
+from fesd.reference import ReferenceSolution, reference_solution
+from fesd.results import OcpResult
 
 __all__ = [
+    "ERROR_COLUMN",
     "METHOD_NAMES",
     "Q_TARGET",
-    "RESIMULATION_DEFAULTS",
+    "REFERENCE_TOLERANCES",
+    "ROUNDING_LEVEL",
     "SA_GUESSES",
     "SA_T_FINAL",
     "SA_X_TARGET",
@@ -47,7 +51,7 @@ __all__ = [
     "format_guess_table",
     "format_table",
     "format_verdicts",
-    "resimulate",
+    "reference_resimulate",
     "sliding_mode_model",
     "sliding_mode_ocp",
     "stewart_anitescu_model",
@@ -215,8 +219,13 @@ T_FINAL = 4.0
 
 #: Default discretisation of the sliding-mode OCP.
 SLIDING_MODE_DEFAULTS = {"n_intervals": 6, "scheme": "radau_iia", "n_stages": 3, "n_elements": 2}
-#: Default discretisation of `resimulate` (per step).
-RESIMULATION_DEFAULTS = {"scheme": "radau_iia", "n_stages": 4, "n_elements": 2}
+#: Tolerances of DOP853 in `reference_resimulate` (those of `fesd.reference`).
+REFERENCE_TOLERANCES = {"rtol": 1e-13, "atol": 1e-13}
+#: Below this, a terminal error measured by the reference is integration and
+#: rounding noise (DOP853 at 1e-13 over a dozen restarts), not a ratio to quote.
+ROUNDING_LEVEL = 1e-12
+#: Header of the terminal-error column of `format_table`.
+ERROR_COLUMN = "terminal error (reference)"
 
 
 def sliding_mode_model() -> FilippovModel:
@@ -265,55 +274,74 @@ def sliding_mode_ocp(method: str = "fesd", **options) -> Ocp:
     return ocp
 
 
-def resimulate(
-    model: FilippovModel, x0, t_final: float, u, refine: int = 40, **sim_options
-) -> SimResult:
-    """Apply piecewise-constant controls to an accurate FESD simulation.
+def reference_resimulate(
+    model: FilippovModel,
+    x0,
+    t_final: float,
+    u,
+    *,
+    rtol: float = REFERENCE_TOLERANCES["rtol"],
+    atol: float = REFERENCE_TOLERANCES["atol"],
+) -> ReferenceSolution:
+    """Apply piecewise-constant OCP controls to the independent reference integrator.
+
+    The referee of an optimal control: `fesd.reference.reference_solution`
+    (SciPy DOP853 between events, exact event location, sliding by
+    equivalent control). It shares nothing with fesd's discretisation but
+    the model, so it can judge FESD's (and any other method's) controls.
 
     Parameters
     ----------
     model : FilippovModel
+        A sum of scalar Filippov subsystems (see `fesd.reference`).
     x0 : array_like, shape (n_x,)
     t_final : float
     u : array_like, shape (N, n_u)
-        One control per control interval (`OcpResult.u`).
-    refine : int
-        Integration steps per control interval: ``N * refine`` steps in all.
-    **sim_options
-        Options of `fesd.simulate`; defaults ``scheme="radau_iia"``,
-        ``n_stages=4``, ``n_elements=2``.
+        One control per control interval (`OcpResult.u`), applied on ``N``
+        equal intervals of ``[0, t_final]``.
+    rtol, atol : float
+        Tolerances of DOP853; default `REFERENCE_TOLERANCES` (1e-13).
+
+    Returns
+    -------
+    ReferenceSolution
+        With ``x_final``, ``events`` and ``state_at(t)``.
+
+    Raises
+    ------
+    ValueError
+        Bad ``u`` shape, or a model outside the scalar-subsystem class.
+    RuntimeError
+        The reference integration failed (see `reference_solution`).
     """
-    if isinstance(refine, bool) or not isinstance(refine, int) or refine < 1:
-        raise ValueError(f"refine: expected an integer >= 1, got {refine!r}")
     u_arr = np.asarray(u, dtype=float)
     if u_arr.ndim != 2 or u_arr.shape[1] != model.n_u:
         raise ValueError(f"u: expected shape (N, {model.n_u}), got {u_arr.shape}")
-    n_steps = u_arr.shape[0] * refine
-    return simulate(
-        model,
-        x0,
-        t_final,
-        n_steps,
-        u=np.repeat(u_arr, refine, axis=0),
-        **{**RESIMULATION_DEFAULTS, **sim_options},
-    )
+    return reference_solution(model, x0, t_final, u=u_arr, rtol=rtol, atol=atol)
 
 
-def terminal_error(result: SimResult | OcpResult) -> float:
-    """``max |q(T) - Q_TARGET|`` of a sliding-mode trajectory."""
+def terminal_error(result: ReferenceSolution | OcpResult) -> float:
+    """``max |q(T) - Q_TARGET|`` of a sliding-mode trajectory.
+
+    Pass the `ReferenceSolution` of `reference_resimulate` for the true
+    terminal error of a control; an `OcpResult` gives the discrete
+    solution's own value (zero up to the NLP tolerance, by its constraint).
+    """
     return float(np.max(np.abs(np.asarray(result.x_final)[:2] - Q_TARGET)))
 
 
 def compare_sliding_mode(
-    methods: Sequence[str] = ("fesd", "time_stepping"), refine: int = 40, **options
+    methods: Sequence[str] = ("fesd", "time_stepping"), **options
 ) -> list[dict]:
-    """Solve the sliding-mode OCP with each method on the same grid and re-simulate.
+    """Solve the sliding-mode OCP with each method on the same grid and judge the controls.
+
+    Each method's optimal controls are applied to the independent reference
+    integrator (`reference_resimulate`); the ``terminal_error`` of a row is
+    measured there, never by fesd's own simulation.
 
     Parameters
     ----------
     methods : sequence of str
-    refine : int
-        Re-simulation steps per control interval (see `resimulate`).
     **options
         Options of `sliding_mode_ocp` (``n_intervals``, ``n_elements``,
         ``n_stages``, ``scheme``, ...).
@@ -321,12 +349,13 @@ def compare_sliding_mode(
     Returns
     -------
     list of dict
-        One row per method: ``method, cost, terminal_error`` (of the
-        re-simulation; NaN if it failed), ``cpu_time`` (the OCP's
+        One row per method: ``method, cost, terminal_error`` (``max |q(4) -
+        Q_TARGET|`` of the reference solution; NaN if the OCP or the
+        reference integration failed), ``cpu_time`` (the OCP's
         `OcpResult.solve_time`), ``switch_times``, ``status`` (``"failed"``
-        if the OCP or the re-simulation failed), ``message``,
-        ``nlp_solves``, ``polished``, ``result`` (the `OcpResult`),
-        ``simulation`` (the re-simulation's `SimResult`, or None) and
+        if the OCP or the reference integration failed), ``message``,
+        ``nlp_solves``, ``polished``, ``branch_solves``, ``result`` (the
+        `OcpResult`), ``reference`` (the `ReferenceSolution`, or None) and
         ``options`` (the effective discretisation).
     """
     effective = {**SLIDING_MODE_DEFAULTS, **options}
@@ -334,15 +363,16 @@ def compare_sliding_mode(
     rows = []
     for method, ocp in zip(methods, ocps, strict=True):
         res = ocp.solve()
-        sim = None
+        ref = None
         err = math.nan
         status, message = res.status, res.message
         if res.success:
-            sim = resimulate(ocp.model, X0, T_FINAL, res.u, refine)
-            if sim.success:
-                err = terminal_error(sim)
+            try:
+                ref = reference_resimulate(ocp.model, X0, T_FINAL, res.u)
+            except RuntimeError as exc:
+                status, message = "failed", f"reference integration failed: {exc}"
             else:
-                status, message = "failed", f"re-simulation failed: {sim.message}"
+                err = terminal_error(ref)
         rows.append(
             {
                 "method": method,
@@ -356,8 +386,8 @@ def compare_sliding_mode(
                 "polished": res.polished,
                 "branch_solves": res.branch_solves,
                 "result": res,
-                "simulation": sim,
-                "options": {**effective, "refine": refine},
+                "reference": ref,
+                "options": effective,
             }
         )
     return rows
@@ -367,22 +397,18 @@ def format_table(rows: Sequence[dict]) -> str:
     """The rows of `compare_sliding_mode` as a table, with a header explaining the columns."""
     if not rows:
         return "(no results)"
-    o = rows[0]["options"]
-    r = RESIMULATION_DEFAULTS
-    resim = (
-        f"FESD, {o['n_intervals'] * o['refine']} steps x {r['n_elements']} elements, "
-        f"{r['scheme']} n_s = {r['n_stages']}"
-    )
+    tol = REFERENCE_TOLERANCES
     legend = [
         ("cost", "objective of the discrete OCP solution"),
-        ("terminal error", "re-simulated: max |q(4) - q_target| when the optimal controls"),
-        ("", "are applied to an accurate fine-grid simulation"),
-        ("", f"({resim})"),
+        (ERROR_COLUMN, "max |q(4) - q_target| when the optimal controls are applied to"),
+        ("", "the independent reference integrator fesd.reference (event-driven"),
+        ("", f"DOP853, rtol = {tol['rtol']:.0e}, atol = {tol['atol']:.0e}, exact event location),"),
+        ("", "not to fesd's own simulation"),
         ("solve time", "wall clock of Ocp.solve (homotopy and branch NLP)"),
         ("NLPs", "relaxed NLPs of the homotopy + branch NLP attempts (exact, final)"),
         ("switch times", "of the discrete solution: where its active set changes"),
     ]
-    cols = ("method", "status", "cost", "terminal error", "solve time", "NLPs", "switch times")
+    cols = ("method", "status", "cost", ERROR_COLUMN, "solve time", "NLPs", "switch times")
     cells = []
     for row in rows:
         err = row["terminal_error"]
@@ -406,15 +432,23 @@ def format_table(rows: Sequence[dict]) -> str:
         ]
         return "  " + "  ".join(parts).rstrip()
 
-    out = [f"  {k:<16}{v}" for k, v in legend]
+    key = max(len(k) for k, _ in legend) + 2
+    out = [f"  {k:<{key}}{v}" for k, v in legend]
     out += ["", line(cols), line(["-" * w for w in widths])]
     out += [line(cell) for cell in cells]
     ok = {row["method"]: row["terminal_error"] for row in rows if row["status"] == "success"}
     e_fesd, e_ts = ok.get("fesd", math.nan), ok.get("time_stepping", math.nan)
-    if e_fesd > 0 and e_ts > 0:
+    if e_fesd >= ROUNDING_LEVEL and e_ts > 0:
         out += [
             "",
-            f"  The FESD controls reach the target {e_ts / e_fesd:.1e} times more accurately "
-            "than the time-stepping ones.",
+            f"  By the reference, the FESD controls reach the target {e_ts / e_fesd:.1e} times",
+            "  more accurately than the time-stepping ones.",
+        ]
+    elif e_fesd < ROUNDING_LEVEL and e_ts > 0:
+        out += [
+            "",
+            f"  By the reference, the FESD controls reach the target to rounding level "
+            f"({e_fesd:.1e});",
+            f"  the time-stepping ones miss it by {e_ts:.1e}.",
         ]
     return "\n".join(out)
