@@ -244,6 +244,8 @@ class BranchNewton:
         # Per pair and side: the variables a zero side forces to zero (None if
         # the side is not a nonnegative combination of variables).
         self._zero_support = (separable_support(mpcc, mpcc.G), separable_support(mpcc, mpcc.H))
+        # Branches recur from step to step: remember what each one forces to zero.
+        self._forced_zero_cache: dict[bytes, np.ndarray] = {}
         self._rhs = np.concatenate([self._eq_rhs, np.zeros(int(r.numel()) - eq.size)])
 
     def _zero_rows(self, mask: ca.SX) -> ca.SX:
@@ -332,12 +334,19 @@ class BranchNewton:
 
     def _forced_zero(self, mask: np.ndarray) -> np.ndarray:
         """Indices of the variables that the zero sides of branch ``mask`` force to zero."""
+        key = np.asarray(mask > 0.5).tobytes()
+        cached = self._forced_zero_cache.get(key)
+        if cached is not None:
+            return cached
         out: set[int] = set()
         for supports, zero in zip(self._zero_support, (mask > 0.5, mask <= 0.5), strict=True):
             for i in np.flatnonzero(zero):
                 if supports[i]:
                     out.update(supports[i])
-        return np.fromiter(out, dtype=int, count=len(out))
+        zero = np.fromiter(out, dtype=int, count=len(out))
+        if len(self._forced_zero_cache) < 256:
+            self._forced_zero_cache[key] = zero
+        return zero
 
     def _sign_violation(
         self, w: np.ndarray, g_ineq: np.ndarray, G: np.ndarray, H: np.ndarray
