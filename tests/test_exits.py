@@ -178,3 +178,40 @@ def test_sliding_mode_ocp_reaches_the_target_by_the_reference(n_intervals: int) 
     np.testing.assert_allclose(result.switch_times, ref.event_times(), atol=2e-4, rtol=0)
     h_nominal = ocp_examples.T_FINAL / (n_intervals * 2)
     assert result.h.min() >= 1e-9 * h_nominal
+
+
+@pytest.mark.parametrize(
+    ("scheme", "n_stages"),
+    [
+        ("radau_iia", 2),
+        ("radau_iia", 3),
+        ("radau_iia", 4),
+        ("gauss_legendre", 2),
+        ("gauss_legendre", 3),
+    ],
+)
+def test_sliding_mode_ocp_reaches_one_optimum_with_every_scheme(scheme: str, n_stages: int) -> None:
+    result = ocp_examples.sliding_mode_ocp(scheme=scheme, n_stages=n_stages).solve()
+    assert result.success and result.polished, result.message
+    # The lecture grid's optimum, 9.149926 with Radau IIA(3); the schemes differ
+    # by their discretisation error (measured spread 7e-5), the bound is 1e-4.
+    assert abs(result.cost - 9.149926) <= 1e-4
+    ref = reference_solution(
+        ocp_examples.sliding_mode_model(), ocp_examples.X0, ocp_examples.T_FINAL, u=result.u
+    )
+    assert np.max(np.abs(ref.x_final[:2] - ocp_examples.Q_TARGET)) <= 1e-8
+
+
+def test_stewart_anitescu_elements_do_not_collapse() -> None:
+    ocp = ocp_examples.stewart_anitescu_ocp()
+    x0_star = (9 - math.sqrt(417)) / 8
+    for guess in ocp_examples.SA_GUESSES:
+        result = ocp.solve(x_guess=[guess])
+        assert result.success and result.polished, result.message
+        assert abs(result.x0[0] - x0_star) <= 1e-6
+        # One boundary on the switch, equal steps on either side of it: the
+        # shortest element is a sizeable fraction of the nominal one (measured
+        # 0.42-0.46); the bound is 1e-9.
+        h_nominal = ocp_examples.SA_T_FINAL / result.h.size
+        assert result.h.min() >= 1e-9 * h_nominal
+        assert result.switch_times.size == 1

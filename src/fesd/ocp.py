@@ -80,6 +80,9 @@ _BRANCH_ROUNDS = 3
 # IPOPT tolerance of the branch NLP: its solution is the one returned.
 _BRANCH_TOL = 1e-10
 _STEP_EQ_TOL = 1e-9
+# An element shorter than this fraction of the nominal length in a homotopy
+# point has collapsed (see _Transcription._absorb_collapsed).
+_COLLAPSED = 1e-2
 
 
 @dataclass(frozen=True)
@@ -729,7 +732,39 @@ class _Transcription:
             self._branch = (options, BranchNlp(self.mpcc_branch, ipopt, switchable=switchable))
         return self._branch[1]
 
+    def _absorb_collapsed(self, w: np.ndarray, p: np.ndarray) -> np.ndarray:
+        """The homotopy point with every collapsed element given its neighbour's
+        algebraics (the nearest earlier element of its interval that has not
+        collapsed, else the nearest later one).
+
+        A relaxation homotopy can pile elements up at a switch; an element of
+        length about zero has all its points at one state, so its weights
+        say nothing, and taken as they are they would mark two switch
+        boundaries around it and keep it collapsed in the branch. Given a
+        neighbour's active set it is an ordinary element again: step
+        equilibration makes it as long as that neighbour.
+        """
+        h = np.asarray(self._readout(w, p)[3], dtype=float).ravel()
+        n_fe = self.ocp.discretization.n_elements
+        nominal = float(np.sum(h)) / h.size
+        reg = self.builder.variables
+        w = w.copy()
+        collapsed = h < _COLLAPSED * nominal
+        for n in np.flatnonzero(collapsed):
+            first = (int(n) // n_fe) * n_fe
+            # The nearest element of the same interval that has not collapsed.
+            before = [m for m in range(n - 1, first - 1, -1) if not collapsed[m]]
+            after = [m for m in range(n + 1, first + n_fe) if not collapsed[m]]
+            if not before and not after:
+                continue
+            source = self._elements[(before or after)[0]]
+            for mine, theirs in zip(self._elements[n].stages, source.stages, strict=True):
+                for name, sym in mine.alg.items():
+                    w[reg.index(sym).ravel()] = w[reg.index(theirs.alg[name]).ravel()]
+        return w
+
     def _branch_nlp(self, w: np.ndarray, p: np.ndarray, options: HomotopyOptions):
+        w = self._absorb_collapsed(w, p)
         mask = branch_of(self.mpcc_relaxed, w, p)
         branch = self._branch_solver(options)
         if not self._step_eq and not self._exits:

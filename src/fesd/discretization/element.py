@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import casadi as ca
 
-from fesd.discretization.builder import ProblemBuilder
+from fesd.discretization.builder import HOMOTOPY, ProblemBuilder
 from fesd.discretization.variables import BoundaryPoint, Element, StagePoint
 from fesd.reformulation.base import Reformulation, VarSpec
 from fesd.rk import ButcherTableau
@@ -79,28 +79,56 @@ def build_element(
         builder.equal(stage.x - x_start - h * increment)
         builder.equal(reformulation.stage_conditions(stage.x, p, stage.alg))
 
+    sides = [reformulation.stage_side(s.alg) for s in stages]
+    side_end = sum(
+        (float(w) * side for w, side in zip(tab.end_weights, sides, strict=True) if w != 0.0),
+        ca.SX.zeros(sides[0].shape),
+    )
+    increment = sum((float(tab.b[i]) * rhs[i] for i in range(n_s)), ca.SX.zeros(n_x))
+    # Projection of the end point onto a sliding surface (see below).
+    projected = bool(boundary_point) and not tab.is_stiffly_accurate
+    projected = projected and bool(reformulation.end_layout())
+    alg_projection: dict[str, ca.SX] = {}
     if tab.is_stiffly_accurate:
         x_end = stages[-1].x
     else:
         x_end = builder.variables.add(f"{label}.x_end", n_x)
-        increment = sum((float(tab.b[i]) * rhs[i] for i in range(n_s)), ca.SX.zeros(n_x))
+        if projected:
+            # Gauss-Legendre's end point drifts off a sliding manifold (its stages
+            # lie on it, the end does not), while the boundary multipliers ask it
+            # to lie on it: one equation too many per sliding element. The end
+            # point is moved along the fields of the regions active in the
+            # element, F (theta_end - theta(1)), with weights theta_end at the end
+            # that are complementary to the element's multipliers: no move
+            # outside sliding modes, a projection onto the surface in them.
+            alg_projection = add_point_variables(
+                builder, reformulation.end_layout(), f"{label}.end"
+            )
+            builder.equal(reformulation.end_conditions(alg_projection))
+            increment = increment + reformulation.end_correction(
+                x_end, u, p, alg_projection, side_end
+            )
+            # A relaxed homotopy would use the move as one more control while its
+            # weights are smeared, so its NLPs do without it (plain
+            # Gauss-Legendre); the branch solves that finish it project.
+            move = reformulation.stage_side(alg_projection) - side_end
+            builder.equal(move, group=HOMOTOPY)
         builder.equal(x_end - x_start - h * increment)
 
     end: BoundaryPoint | None
     if boundary_point is None:
         end = None
     else:
-        sides = [reformulation.stage_side(s.alg) for s in stages]
-        side_end = sum(
-            (float(w) * side for w, side in zip(tab.end_weights, sides, strict=True) if w != 0.0),
-            ca.SX.zeros(sides[0].shape),
-        )
         points = [start.alg] if start is not None else []
         points += [s.alg for s in stages]
         if boundary_point:
             alg_end = add_point_variables(builder, reformulation.point_layout(), f"{label}.end")
             builder.equal(reformulation.point_conditions(x_end, p, alg_end))
             points.append(alg_end)
+            if projected:
+                alg_end = {**alg_end, **alg_projection}
+                side_end = reformulation.stage_side(alg_end)
+                sides.append(side_end)
         else:
             alg_end = stages[-1].alg
         end = BoundaryPoint(
@@ -118,4 +146,5 @@ def build_element(
         start=start,
         end=end,
         rhs=rhs,
+        projected_end=projected,
     )

@@ -110,7 +110,7 @@ def _step_size(
 
 
 def _element_sums(reformulation: Reformulation, element: Element) -> tuple[ca.SX, ca.SX]:
-    stage_sum = sum(reformulation.stage_side(s.alg) for s in element.stages)
+    stage_sum = sum(reformulation.stage_side(a) for a in element.weighted_points)
     point_sum = sum(reformulation.point_side(a) for a in element.points)
     return stage_sum, point_sum
 
@@ -118,7 +118,7 @@ def _element_sums(reformulation: Reformulation, element: Element) -> tuple[ca.SX
 def _cross_complementarity(
     builder: ProblemBuilder, reformulation: Reformulation, mode: str, element: Element
 ) -> None:
-    stage_sides = [reformulation.stage_side(s.alg) for s in element.stages]
+    stage_sides = [reformulation.stage_side(a) for a in element.weighted_points]
     point_sides = [reformulation.point_side(a) for a in element.points]
     if mode == "stage_stage":
         for th in stage_sides:

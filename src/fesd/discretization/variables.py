@@ -186,6 +186,8 @@ class Element:
     ``end`` the right ones: the last stage for stiffly accurate tableaus, an
     extra right boundary point otherwise (Gauss–Legendre), or ``None`` for
     standard time stepping where boundary multipliers are not used.
+    ``projected_end``: the end point also carries weights and is projected
+    onto sliding surfaces (Gauss–Legendre FESD).
     """
 
     h: ca.SX
@@ -195,6 +197,16 @@ class Element:
     start: BoundaryPoint | None
     end: BoundaryPoint | None
     rhs: tuple[ca.SX, ...]
+    projected_end: bool = False
+
+    @property
+    def weighted_points(self) -> tuple[Mapping[str, ca.SX], ...]:
+        """Algebraics of every point with Filippov weights: the stages, and the
+        end point where it is projected onto sliding surfaces."""
+        pts = [s.alg for s in self.stages]
+        if self.projected_end and self.end is not None:
+            pts.append(self.end.alg)
+        return tuple(pts)
 
     @property
     def points(self) -> tuple[Mapping[str, ca.SX], ...]:

@@ -52,8 +52,12 @@ def relax(mpcc: Mpcc, relaxation: str = "scholtes") -> RelaxedNlp:
         raise ValueError(f"relaxation: expected one of {list(RELAXATIONS)}, got {relaxation!r}")
     sigma = ca.SX.sym("sigma")
     G, H = mpcc.G, mpcc.H
+    f_mpcc, g_mpcc = mpcc.f, mpcc.g
+    if mpcc.homotopy_sigma is not None:
+        f_mpcc = ca.substitute(f_mpcc, mpcc.homotopy_sigma, sigma)
+        g_mpcc = ca.substitute(g_mpcc, mpcc.homotopy_sigma, sigma)
     w_index = {mpcc.w[i].name(): i for i in range(mpcc.n_w)}
-    rows = [mpcc.g]
+    rows = [g_mpcc]
     lbg, ubg = [mpcc.lbg], [mpcc.ubg]
     for side in (G, H):
         need = np.flatnonzero(_needs_sign_row(side, mpcc, w_index))
@@ -61,7 +65,7 @@ def relax(mpcc: Mpcc, relaxation: str = "scholtes") -> RelaxedNlp:
             rows.append(side[need.tolist()])
             lbg.append(np.zeros(need.size))
             ubg.append(np.full(need.size, np.inf))
-    f = mpcc.f
+    f = f_mpcc
     n_c = mpcc.n_comp
     if n_c and relaxation == "scholtes":
         rows.append(G * H - sigma)

@@ -91,6 +91,21 @@ class Reformulation(ABC):
         the boundary between the backward and the forward element.
         """
 
+    def end_layout(self) -> tuple[VarSpec, ...]:
+        """Weight blocks of a projected end point (none: no projection)."""
+        return ()
+
+    def end_conditions(self, alg: PointAlgebraics) -> ca.SX:
+        """Equations (``= 0``) of the end point's weights."""
+        return ca.SX(0, 1)
+
+    def end_correction(
+        self, x: ca.SX, u: ca.SX, p: ca.SX, alg: PointAlgebraics, side_end: ca.SX
+    ) -> ca.SX:
+        """Move of the end point per unit step, from its weights and the stage side
+        extrapolated to the end (``side_end``); zero outside sliding modes."""
+        return ca.SX.zeros(x.shape)
+
     @abstractmethod
     def exit_indicator(
         self, back_stage: ca.SX, back_point: ca.SX, fwd_stage: ca.SX, fwd_point: ca.SX

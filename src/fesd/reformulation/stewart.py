@@ -86,6 +86,24 @@ class StewartReformulation(Reformulation):
             VarSpec("mu", self._n_sub, -_INF, _INF, 0.0),
         )
 
+    def end_layout(self) -> tuple[VarSpec, ...]:
+        return (self.stage_layout()[0],)  # theta at the end point
+
+    def end_conditions(self, alg: PointAlgebraics) -> ca.SX:
+        return ca.vertcat(*[ca.sum1(t) - 1 for t in self._split(alg["theta"])])
+
+    def end_correction(
+        self, x: ca.SX, u: ca.SX, p: ca.SX, alg: PointAlgebraics, side_end: ca.SX
+    ) -> ca.SX:
+        # Weights that sum to zero per subsystem, on the regions active in the
+        # element: in a sliding mode a move across the surface, else nothing.
+        out = ca.SX.zeros(x.shape)
+        for F, theta, extrapolated in zip(
+            self._F, self._split(alg["theta"]), self._split(side_end), strict=True
+        ):
+            out = out + ca.mtimes(F(x, u, p), theta - extrapolated)
+        return out
+
     def rhs(self, x: ca.SX, u: ca.SX, p: ca.SX, alg: StageAlgebraics) -> ca.SX:
         out = self._f0(x, u, p)
         for F, theta in zip(self._F, self._split(alg["theta"]), strict=True):
