@@ -19,18 +19,8 @@ from fesd import ocp_examples
 from fesd.reference import reference_solution
 from fesd.systems import sliding_exit
 
-# The lecture's sliding-mode system under fixed controls (one pair per T/6):
-# slides on c2, then on both surfaces, leaves c2 when v2 reaches -1, then c1.
-CONTROLS = np.array(
-    [
-        (-0.1463, -0.2065),
-        (-0.2165, -0.3056),
-        (-0.3907, -0.5514),
-        (-0.7523, -0.8719),
-        (-0.7092, -0.4792),
-        (-0.2038, -0.1377),
-    ]
-)
+# The lecture's sliding-mode system under fixed controls (four kinds of events).
+CONTROLS = ocp_examples.EVENT_CONTROLS
 
 
 def _simulate(model, x0, t_final, n_steps, n_stages, u=None):

@@ -19,7 +19,7 @@ import pytest
 
 from fesd import reference
 from fesd.model import FilippovModel
-from fesd.ocp_examples import sliding_mode_model
+from fesd.ocp_examples import EVENT_CONTROLS, sliding_mode_model
 from fesd.reference import ReferenceEvent, reference_solution
 
 # Rounding-level bound of the piecewise-polynomial cases (see module docstring).
@@ -238,16 +238,7 @@ def test_start_on_two_surfaces() -> None:
 
 # -- 7. the lecture's sliding-mode system ------------------------------------------------
 
-LECTURE_U = np.array(
-    [
-        (-0.1463, -0.2065),
-        (-0.2165, -0.3056),
-        (-0.3907, -0.5514),
-        (-0.7523, -0.8719),
-        (-0.7092, -0.4792),
-        (-0.2038, -0.1377),
-    ]
-)
+LECTURE_U = EVENT_CONTROLS
 LECTURE_X0 = np.array([2 * math.pi / 3, math.pi / 3, 0.0, 0.0])
 
 

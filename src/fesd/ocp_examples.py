@@ -33,6 +33,7 @@ from fesd.results import OcpResult
 
 __all__ = [
     "ERROR_COLUMN",
+    "EVENT_CONTROLS",
     "METHOD_NAMES",
     "Q_TARGET",
     "REFERENCE_TOLERANCES",
@@ -216,6 +217,21 @@ def format_verdicts(rows: Sequence[dict]) -> str:
 X0 = np.array([2.0 * math.pi / 3.0, math.pi / 3.0, 0.0, 0.0])
 Q_TARGET = np.array([-math.pi / 6.0, -math.pi / 4.0])
 T_FINAL = 4.0
+
+#: Fixed controls of the sliding-mode system (one pair per ``T / 6``) whose
+#: trajectory passes all four kinds of events: a slide starts on c2, then on
+#: c1 (both surfaces), the slide on c2 ends when ``v2`` reaches -1, then c1's.
+EVENT_CONTROLS = np.array(
+    [
+        (-0.1463, -0.2065),
+        (-0.2165, -0.3056),
+        (-0.3907, -0.5514),
+        (-0.7523, -0.8719),
+        (-0.7092, -0.4792),
+        (-0.2038, -0.1377),
+    ]
+)
+EVENT_CONTROLS.setflags(write=False)
 
 #: Default discretisation of the sliding-mode OCP.
 SLIDING_MODE_DEFAULTS = {"n_intervals": 6, "scheme": "radau_iia", "n_stages": 3, "n_elements": 2}
