@@ -1,6 +1,13 @@
 """Programs with complementarity constraints: data, relaxations, homotopy, branch solves."""
 
-from fesd.mpcc.homotopy import HomotopyOptions, HomotopySolver, MpccResult, NlpSolveStats
+from fesd.mpcc.active_set import ActiveSetOptions, ActiveSetSolver, classify_stationarity
+from fesd.mpcc.homotopy import (
+    HomotopyOptions,
+    HomotopySolver,
+    MpccResult,
+    NlpSolveStats,
+    PhaseStats,
+)
 from fesd.mpcc.polish import (
     BranchNewton,
     BranchNlp,
@@ -10,9 +17,17 @@ from fesd.mpcc.polish import (
 )
 from fesd.mpcc.problem import Mpcc, load_nosbench
 from fesd.mpcc.relaxations import RELAXATIONS, relax
+from fesd.mpcc.solve import DEFAULT_METHOD, METHODS, solve
 
 __all__ = [
+    "DEFAULT_METHOD",
+    "METHODS",
     "RELAXATIONS",
+    "ActiveSetOptions",
+    "ActiveSetSolver",
+    "PhaseStats",
+    "classify_stationarity",
+    "solve",
     "branch_of",
     "BranchNewton",
     "BranchNlp",

@@ -19,7 +19,7 @@ import numpy as np
 from fesd.mpcc.problem import Mpcc
 from fesd.mpcc.relaxations import RELAXATIONS, relax
 
-__all__ = ["HomotopyOptions", "HomotopySolver", "MpccResult", "NlpSolveStats"]
+__all__ = ["HomotopyOptions", "HomotopySolver", "MpccResult", "NlpSolveStats", "PhaseStats"]
 
 _IPOPT_SUCCESS = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 
@@ -125,12 +125,30 @@ class NlpSolveStats:
 
 
 @dataclass(frozen=True)
+class PhaseStats:
+    """Work of one phase of an MPCC method (``"homotopy"``, ``"branch"``, ``"lpec"``)."""
+
+    name: str
+    nlps: int = 0
+    lpecs: int = 0
+    ipopt_iterations: int = 0
+    time: float = 0.0
+
+
+@dataclass(frozen=True)
 class MpccResult:
     """Outcome of an MPCC solve.
 
     ``status`` is ``"solved"`` (complementarity met, NLPs converged),
     ``"failed"`` (an NLP failed), ``"not_converged"`` (homotopy ended above
-    ``comp_tol``) or ``"time_limit"``.
+    ``comp_tol``) or ``"time_limit"``. `fesd.mpcc.solve` sets ``"solved"``
+    only when the returned point itself meets the tolerances.
+
+    ``constraint_violation`` (bounds, ``g``, signs of ``G`` and ``H``) and
+    ``comp_residual`` (``max_i min(|G_i|, |H_i|)``) are measured at ``w``;
+    ``stationarity`` is ``"S"``, ``"B"``, ``"M"``, ``"C"``, ``"W"`` or
+    ``"unknown"``, ``n_biactive`` the number of pairs with both sides zero,
+    ``phases`` the work per phase.
     """
 
     w: np.ndarray
@@ -142,6 +160,10 @@ class MpccResult:
     lam_g: np.ndarray
     nlp_stats: tuple[NlpSolveStats, ...]
     cpu_time: float
+    constraint_violation: float = math.nan
+    stationarity: str = "unknown"
+    n_biactive: int = 0
+    phases: tuple[PhaseStats, ...] = ()
 
     @property
     def success(self) -> bool:
@@ -165,6 +187,8 @@ class HomotopySolver:
         opts = self.options
         nlp = relax(mpcc, opts.relaxation)
         self._lbg, self._ubg = nlp.lbg, nlp.ubg
+        # Variables the relaxation adds after w (the elastic slack).
+        self._extra = (nlp.lbx_extra, nlp.ubx_extra, nlp.x0_extra)
         base = {
             "print_level": 0,
             "tol": opts.nlp_tol,
@@ -209,12 +233,14 @@ class HomotopySolver:
         sigma_0: float | None = None,
         finisher: Callable[[np.ndarray, float], np.ndarray | None] | None = None,
         finish_below: float = 0.0,
+        time_limit: float | None = None,
     ) -> MpccResult:
         """Run the homotopy from ``w0`` (default: the MPCC's ``w0``).
 
         ``lam_x0, lam_g0`` warm-start the first NLP's multipliers (then the
         warm-start solver is used from the first NLP on); ``lbw, ubw``
-        override the variable bounds; ``sigma_0`` the first relaxation.
+        override the variable bounds; ``sigma_0`` the first relaxation;
+        ``time_limit`` (seconds) the options' one, if shorter.
         ``finisher(w, residual)``, called after every NLP whose residual is
         below ``finish_below``, may return an exactly complementary point
         (e.g. from a branch solve) that ends the homotopy early.
@@ -223,9 +249,11 @@ class HomotopySolver:
         mpcc = self.mpcc
         w = np.array(mpcc.w0 if w0 is None else w0, dtype=float)
         p_val = np.array(mpcc.p0 if p is None else p, dtype=float)
-        lbx = mpcc.lbw if lbw is None else lbw
-        ubx = mpcc.ubw if ubw is None else ubw
-        lam_x = np.zeros(mpcc.n_w) if lam_x0 is None else np.array(lam_x0, dtype=float)
+        lb_extra, ub_extra, extra = self._extra
+        lbx = np.concatenate([mpcc.lbw if lbw is None else lbw, lb_extra])
+        ubx = np.concatenate([mpcc.ubw if ubw is None else ubw, ub_extra])
+        n_x = mpcc.n_w + extra.size
+        lam_x = np.zeros(n_x) if lam_x0 is None else np.array(lam_x0, dtype=float)
         lam_g = np.zeros(self._n_g) if lam_g0 is None else np.array(lam_g0, dtype=float)
         warm = lam_x0 is not None and lam_g0 is not None
         sigma = opts.sigma_0 if sigma_0 is None else float(sigma_0)
@@ -236,13 +264,14 @@ class HomotopySolver:
         residual = math.inf
         kappa, retries, last_ok_sigma = opts.kappa, 0, None
         for _ in range(opts.max_homotopy_iter):
-            remaining = opts.time_limit - (time.perf_counter() - t_start)
+            limit = opts.time_limit if time_limit is None else min(opts.time_limit, time_limit)
+            remaining = limit - (time.perf_counter() - t_start)
             if remaining <= 0:
-                status, message = "time_limit", f"time limit of {opts.time_limit} s reached"
+                status, message = "time_limit", f"time limit of {limit:.3g} s reached"
                 break
             solver = self._warm if warm else self._cold
             sol = solver(
-                x0=w,
+                x0=np.concatenate([w, extra]),
                 p=np.concatenate([p_val, [sigma]]),
                 lbx=lbx,
                 ubx=ubx,
@@ -254,7 +283,8 @@ class HomotopySolver:
             st = solver.stats()
             ipopt_status = str(st.get("return_status", "unknown"))
             ok = ipopt_status in _IPOPT_SUCCESS
-            w_new = np.asarray(sol["x"], dtype=float).ravel()
+            x_new = np.asarray(sol["x"], dtype=float).ravel()
+            w_new = x_new[: mpcc.n_w]
             res_new = mpcc.complementarity_residual(w_new, p_val)
             stats.append(
                 NlpSolveStats(
@@ -281,6 +311,7 @@ class HomotopySolver:
                     w, residual = w_new, res_new
                 break
             w, residual = w_new, res_new
+            extra = x_new[mpcc.n_w :]
             last_ok_sigma = sigma
             f_val = float(sol["f"])
             if opts.warm_start_duals:

@@ -154,15 +154,28 @@ class BranchNlp:
         mask: np.ndarray,
         *,
         switched_on: np.ndarray | None = None,
+        both: np.ndarray | None = None,
     ) -> tuple[np.ndarray, str, int]:
         """Solve the branch ``mask`` (1 where ``G_i`` is zero) from ``w0``.
 
         ``switched_on`` (bool per switchable expression) selects which of
-        them must vanish. Returns ``(w, ipopt_status, iterations)``.
+        them must vanish; ``both`` (bool per pair) makes both sides zero (the
+        tightened NLP of biactive pairs). Returns ``(w, ipopt_status,
+        iterations)``; the multipliers are in `last_multipliers`.
         """
         mpcc = self.mpcc
         lbw, ubw = mpcc.lbw.copy(), mpcc.ubw.copy()
         zero_G, zero_H = mask > 0.5, mask <= 0.5
+        # A side made of data only cannot be made zero: where it is not zero
+        # already, the other side must be.
+        G0, H0 = mpcc.complementarity_values(w0, p)
+        data_G = np.array([s == [] for s in self._support_G], dtype=bool)
+        data_H = np.array([s == [] for s in self._support_H], dtype=bool)
+        flip_G = zero_G & data_G & (np.abs(G0) > 0)
+        flip_H = zero_H & data_H & (np.abs(H0) > 0)
+        zero_G, zero_H = (zero_G & ~flip_G) | flip_H, (zero_H & ~flip_H) | flip_G
+        if both is not None:
+            zero_G, zero_H = zero_G | both, zero_H | both
         for supports, zero in ((self._support_G, zero_G), (self._support_H, zero_H)):
             for i in np.flatnonzero(zero):
                 if supports[i]:
@@ -189,7 +202,34 @@ class BranchNlp:
         )
         st = self._solver.stats()
         w = np.asarray(sol["x"], dtype=float).ravel()[: mpcc.n_w]
+        lam_x = np.asarray(sol["lam_x"], dtype=float).ravel()
+        #: Multipliers of the last solve: bounds of ``w``, of the slacks, and of ``g``.
+        self.last_multipliers = (lam_x[: mpcc.n_w], lam_x[mpcc.n_w :], sol["lam_g"])
         return w, str(st.get("return_status", "unknown")), int(st.get("iter_count", 0))
+
+    def side_multipliers(self, both: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+        """MPCC multipliers ``(nu_G, nu_H)`` of the pairs in ``both`` after a tightened solve.
+
+        With ``L = f - nu_G^T G - nu_H^T H + ...``: a side fixed through the
+        bound of a single variable has ``nu = -lam_x`` of it, a side imposed
+        through a slack ``-lam`` of the slack. ``None`` if a side is a sum of
+        several variables, whose bound multipliers do not give the side's.
+        """
+        lam_w, lam_s, _ = self.last_multipliers
+        slack_of = {("G", i): k for k, i in enumerate(self._G_rows)}
+        slack_of.update({("H", i): len(self._G_rows) + k for k, i in enumerate(self._H_rows)})
+        out = []
+        for name, supports in (("G", self._support_G), ("H", self._support_H)):
+            nu = np.empty(int(np.count_nonzero(both)))
+            for k, i in enumerate(np.flatnonzero(both)):
+                if supports[i] is None:
+                    nu[k] = -lam_s[slack_of[(name, i)]]
+                elif len(supports[i]) == 1:
+                    nu[k] = -lam_w[supports[i][0]]
+                else:
+                    return None
+            out.append(nu)
+        return out[0], out[1]
 
 
 class BranchNewton:

@@ -6,7 +6,7 @@ Each relaxation turns an `Mpcc` into a smooth NLP parametrised by
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import casadi as ca
 import numpy as np
@@ -15,14 +15,27 @@ from fesd.mpcc.problem import Mpcc
 
 __all__ = ["RELAXATIONS", "RelaxedNlp", "relax"]
 
-#: ``"scholtes"``: ``G_i H_i <= sigma``; ``"smoothing"``: ``G_i H_i = sigma``;
-#: ``"l1_penalty"``: ``(1 / sigma) sum_i G_i H_i`` added to the cost.
-RELAXATIONS = ("scholtes", "smoothing", "l1_penalty")
+#: Names of the relaxations (the keys of `_RELAXED_PAIRS`):
+#:
+#: * ``"scholtes"``: ``G_i H_i <= sigma``;
+#: * ``"smoothing"``: ``G_i H_i = sigma``;
+#: * ``"l1_penalty"``: ``(1 / sigma) sum_i G_i H_i`` added to the cost;
+#: * ``"scholtes_linf"``: elastic l-infinity mode, one slack ``s >= 0`` with
+#:   ``G_i H_i <= s`` for every pair and ``s / sigma`` added to the cost
+#:   (the NOSBENCH paper's most robust setting);
+#: * ``"lin_fukushima"``: ``G_i H_i <= sigma^2`` and
+#:   ``(G_i + sigma)(H_i + sigma) >= sigma^2`` (Lin and Fukushima, 2005).
+RELAXATIONS = ("scholtes", "smoothing", "l1_penalty", "scholtes_linf", "lin_fukushima")
 
 
 @dataclass(frozen=True)
 class RelaxedNlp:
-    """A smooth NLP ``min f s.t. lbg <= g <= ubg`` in ``x = w`` with ``p = (p_mpcc, sigma)``."""
+    """A smooth NLP ``min f s.t. lbg <= g <= ubg`` in ``x = (w, extra)``, ``p = (p_mpcc, sigma)``.
+
+    ``extra`` are variables a relaxation adds (the elastic slack), with bounds
+    ``lbx_extra, ubx_extra`` and start ``x0_extra``; ``n_original_g`` rows of
+    ``g`` are the MPCC's own.
+    """
 
     x: ca.SX
     p: ca.SX
@@ -31,6 +44,13 @@ class RelaxedNlp:
     lbg: np.ndarray
     ubg: np.ndarray
     n_original_g: int
+    lbx_extra: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    ubx_extra: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    x0_extra: np.ndarray = field(default_factory=lambda: np.zeros(0))
+
+    @property
+    def n_extra(self) -> int:
+        return int(self.lbx_extra.size)
 
 
 def _needs_sign_row(expr: ca.SX, mpcc: Mpcc, w_index: dict[str, int]) -> np.ndarray:
@@ -46,9 +66,64 @@ def _needs_sign_row(expr: ca.SX, mpcc: Mpcc, w_index: dict[str, int]) -> np.ndar
     return need
 
 
+@dataclass
+class _Pieces:
+    """What a relaxation adds: constraint rows with bounds, a cost term, extra variables."""
+
+    rows: list = field(default_factory=list)
+    lbg: list = field(default_factory=list)
+    ubg: list = field(default_factory=list)
+    cost: ca.SX = field(default_factory=lambda: ca.SX(0))
+    extra: ca.SX = field(default_factory=lambda: ca.SX(0, 1))
+    lbx: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    ubx: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    x0: np.ndarray = field(default_factory=lambda: np.zeros(0))
+
+    def row(self, expr: ca.SX, lb: float, ub: float) -> None:
+        n = int(expr.numel())
+        self.rows.append(expr)
+        self.lbg.append(np.full(n, lb))
+        self.ubg.append(np.full(n, ub))
+
+
+def _scholtes(G: ca.SX, H: ca.SX, sigma: ca.SX, out: _Pieces) -> None:
+    out.row(G * H - sigma, -np.inf, 0.0)
+
+
+def _smoothing(G: ca.SX, H: ca.SX, sigma: ca.SX, out: _Pieces) -> None:
+    out.row(G * H - sigma, 0.0, 0.0)
+
+
+def _l1_penalty(G: ca.SX, H: ca.SX, sigma: ca.SX, out: _Pieces) -> None:
+    out.cost = ca.dot(G, H) / sigma
+
+
+def _scholtes_linf(G: ca.SX, H: ca.SX, sigma: ca.SX, out: _Pieces) -> None:
+    s = ca.SX.sym("elastic_slack")
+    out.extra, out.lbx, out.ubx, out.x0 = s, np.zeros(1), np.full(1, np.inf), np.ones(1)
+    out.row(G * H - s, -np.inf, 0.0)
+    out.cost = s / sigma
+
+
+def _lin_fukushima(G: ca.SX, H: ca.SX, sigma: ca.SX, out: _Pieces) -> None:
+    out.row(G * H - sigma**2, -np.inf, 0.0)
+    out.row((G + sigma) * (H + sigma) - sigma**2, 0.0, np.inf)
+
+
+#: Relaxation name -> how it relaxes the stacked pairs (the single source of names).
+_RELAXED_PAIRS = {
+    "scholtes": _scholtes,
+    "smoothing": _smoothing,
+    "l1_penalty": _l1_penalty,
+    "scholtes_linf": _scholtes_linf,
+    "lin_fukushima": _lin_fukushima,
+}
+assert tuple(_RELAXED_PAIRS) == RELAXATIONS
+
+
 def relax(mpcc: Mpcc, relaxation: str = "scholtes") -> RelaxedNlp:
     """Build the relaxed NLP of ``mpcc`` once; ``sigma`` is its last parameter."""
-    if relaxation not in RELAXATIONS:
+    if relaxation not in _RELAXED_PAIRS:
         raise ValueError(f"relaxation: expected one of {list(RELAXATIONS)}, got {relaxation!r}")
     sigma = ca.SX.sym("sigma")
     G, H = mpcc.G, mpcc.H
@@ -57,32 +132,24 @@ def relax(mpcc: Mpcc, relaxation: str = "scholtes") -> RelaxedNlp:
         f_mpcc = ca.substitute(f_mpcc, mpcc.homotopy_sigma, sigma)
         g_mpcc = ca.substitute(g_mpcc, mpcc.homotopy_sigma, sigma)
     w_index = {mpcc.w[i].name(): i for i in range(mpcc.n_w)}
-    rows = [g_mpcc]
-    lbg, ubg = [mpcc.lbg], [mpcc.ubg]
+    pieces = _Pieces()
+    pieces.row(g_mpcc, 0.0, 0.0)
+    pieces.lbg[-1], pieces.ubg[-1] = mpcc.lbg, mpcc.ubg
     for side in (G, H):
         need = np.flatnonzero(_needs_sign_row(side, mpcc, w_index))
         if need.size:
-            rows.append(side[need.tolist()])
-            lbg.append(np.zeros(need.size))
-            ubg.append(np.full(need.size, np.inf))
-    f = f_mpcc
-    n_c = mpcc.n_comp
-    if n_c and relaxation == "scholtes":
-        rows.append(G * H - sigma)
-        lbg.append(np.full(n_c, -np.inf))
-        ubg.append(np.zeros(n_c))
-    elif n_c and relaxation == "smoothing":
-        rows.append(G * H - sigma)
-        lbg.append(np.zeros(n_c))
-        ubg.append(np.zeros(n_c))
-    elif n_c:
-        f = f + ca.dot(G, H) / sigma
+            pieces.row(side[need.tolist()], 0.0, np.inf)
+    if mpcc.n_comp:
+        _RELAXED_PAIRS[relaxation](G, H, sigma, pieces)
     return RelaxedNlp(
-        x=mpcc.w,
+        x=ca.vertcat(mpcc.w, pieces.extra),
         p=ca.vertcat(mpcc.p, sigma),
-        f=f,
-        g=ca.vertcat(*rows),
-        lbg=np.concatenate(lbg),
-        ubg=np.concatenate(ubg),
+        f=f_mpcc + pieces.cost,
+        g=ca.vertcat(*pieces.rows),
+        lbg=np.concatenate(pieces.lbg),
+        ubg=np.concatenate(pieces.ubg),
         n_original_g=int(mpcc.g.numel()),
+        lbx_extra=pieces.lbx,
+        ubx_extra=pieces.ubx,
+        x0_extra=pieces.x0,
     )

@@ -1,0 +1,515 @@
+"""An active-set method for MPCCs: relaxation to find the branch, LPECs to leave it.
+
+Our own implementation of the scheme of MPECopt (Nurkanović and Leyffer,
+arXiv:2501.13835), in two phases:
+
+* **Phase I** runs a relaxation homotopy only until a branch is clear: after
+  each relaxed NLP whose complementarity residual is below
+  ``identify_below``, it solves the branch NLP (BNLP) of the point's active
+  set; the first feasible, exactly complementary BNLP solution ends it. If
+  none succeeds, the homotopy's own end point (or its BNLP) is taken.
+* **Phase II** checks B-stationarity of that point by an LPEC: the MPCC
+  linearised at the point, over a trust region ``||d||_inf <= rho``, with the
+  complementarity of the biactive pairs (and the nearly biactive ones) as
+  binary choices, a small MILP solved by HiGHS (`scipy.optimize.milp`). A
+  descent direction names a new branch: its BNLP is solved from the moved
+  point and accepted if it lowers the objective; otherwise the trust region
+  shrinks. No descent certifies B-stationarity.
+
+The final point is classified by the multipliers of its tightened NLP (both
+sides of every biactive pair zero): ``"S"`` (all biactive multipliers
+nonnegative), ``"M"``, ``"C"`` or ``"W"``, or ``"B"`` where the LPEC
+certified it and the multipliers say less.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import os
+import sys
+import time
+from dataclasses import dataclass, replace
+
+import casadi as ca
+import numpy as np
+import scipy.optimize as so
+import scipy.sparse as sp
+
+from fesd.mpcc.homotopy import HomotopyOptions, HomotopySolver, MpccResult, PhaseStats
+from fesd.mpcc.polish import BranchNlp, branch_of
+from fesd.mpcc.problem import Mpcc
+from fesd.mpcc.relaxations import RELAXATIONS
+from fesd.numeric import NumericFunction
+
+__all__ = ["ActiveSetOptions", "ActiveSetSolver", "classify_stationarity"]
+
+_IPOPT_OK = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+# Binaries of a feasibility LPEC at most (the pairs nearest to biactive).
+_MAX_BINARIES = 200
+
+
+@dataclass(frozen=True)
+class ActiveSetOptions:
+    """Options of the active-set method (those of its homotopy are `HomotopyOptions`).
+
+    Parameters
+    ----------
+    start : str
+        ``"homotopy"``: Phase I from ``w0`` by the relaxation homotopy.
+        ``"given"``: ``w0`` is a guess of the solution (a simulated
+        trajectory, say): its own branch NLP first, the homotopy only if that
+        is infeasible; a feasible complementary ``w0`` goes to Phase II as is.
+    fallback_relaxations : tuple of str
+        Relaxations Phase I tries, in order, when the homotopy's relaxation
+        (`HomotopyOptions.relaxation`) ends without a feasible complementary
+        point; the elastic l-infinity mode recovers where the first NLP of
+        plain Scholtes is infeasible.
+    identify_below : float
+        Phase I tries a branch NLP once the relaxed residual is below this.
+    biactive_tol : float
+        A pair is biactive when both of its sides are below this.
+    lpec_rho : float
+        First trust-region radius of the LPEC (infinity norm of the step).
+    lpec_rho_min : float
+        Stop shrinking the trust region below this.
+    max_lpec : int
+        At most this many LPECs.
+    descent_tol : float
+        An LPEC value below ``-descent_tol * max(1, |f|)`` is a descent.
+    constraint_tol : float
+        Accepted constraint violation of a returned point.
+    """
+
+    start: str = "homotopy"
+    fallback_relaxations: tuple[str, ...] = ("scholtes_linf",)
+    identify_below: float = 1e-3
+    biactive_tol: float = 1e-8
+    lpec_rho: float = 1e-1
+    lpec_rho_min: float = 1e-6
+    max_lpec: int = 20
+    descent_tol: float = 1e-9
+    constraint_tol: float = 1e-6
+
+    def __post_init__(self) -> None:
+        if self.start not in ("homotopy", "given"):
+            raise ValueError(f"start: expected 'homotopy' or 'given', got {self.start!r}")
+        fallbacks = self.fallback_relaxations
+        if not isinstance(fallbacks, tuple) or any(r not in RELAXATIONS for r in fallbacks):
+            raise ValueError(
+                f"fallback_relaxations: expected a tuple of names from {list(RELAXATIONS)}, "
+                f"got {fallbacks!r}"
+            )
+        for name in ("identify_below", "biactive_tol", "lpec_rho", "lpec_rho_min", "descent_tol"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not v > 0:
+                raise ValueError(f"{name}: expected a number > 0, got {v!r}")
+        c = self.constraint_tol
+        if isinstance(c, bool) or not isinstance(c, (int, float)) or not c > 0:
+            raise ValueError(f"constraint_tol: expected a number > 0, got {c!r}")
+        n = self.max_lpec
+        if isinstance(n, bool) or not isinstance(n, int) or n < 0:
+            raise ValueError(f"max_lpec: expected an integer >= 0, got {n!r}")
+
+
+def classify_stationarity(nu_G: np.ndarray, nu_H: np.ndarray, tol: float = 1e-8) -> str:
+    """Stationarity type from the multipliers of the biactive pairs.
+
+    ``S``: all nonnegative; ``M``: each pair has both positive or one zero;
+    ``C``: each product nonnegative; else ``W``. (No biactive pair: ``S``.)
+    """
+    nu_G, nu_H = np.asarray(nu_G, float), np.asarray(nu_H, float)
+    if np.all(nu_G >= -tol) and np.all(nu_H >= -tol):
+        return "S"
+    zero = (np.abs(nu_G) <= tol) | (np.abs(nu_H) <= tol)
+    if np.all(zero | ((nu_G > 0) & (nu_H > 0))):
+        return "M"
+    if np.all(nu_G * nu_H >= -(tol**2)):
+        return "C"
+    return "W"
+
+
+class ActiveSetSolver:
+    """The active-set method on one `Mpcc`; build once, call `solve` many times."""
+
+    def __init__(
+        self,
+        mpcc: Mpcc,
+        options: ActiveSetOptions | None = None,
+        homotopy: HomotopyOptions | None = None,
+    ) -> None:
+        self.mpcc = mpcc
+        self.options = options or ActiveSetOptions()
+        self.homotopy_options = homotopy or HomotopyOptions()
+        h = self.homotopy_options
+        self.homotopy = HomotopySolver(mpcc, h)
+        self._fallbacks = [
+            HomotopySolver(mpcc, replace(h, relaxation=r))
+            for r in self.options.fallback_relaxations
+            if r != h.relaxation
+        ]
+        self.branch = BranchNlp(
+            mpcc,
+            {"tol": min(h.nlp_tol, 1e-10), "max_iter": h.max_iter, "max_cpu_time": h.max_cpu_time},
+        )
+        w, p = mpcc.w, mpcc.p
+        # First-order data of the LPEC, sparse where it matters.
+        self._linearisation = NumericFunction(
+            ca.Function(
+                "lpec_data",
+                [w, p],
+                [
+                    ca.gradient(mpcc.f, w),
+                    mpcc.g,
+                    ca.jacobian(mpcc.g, w),
+                    mpcc.G,
+                    ca.jacobian(mpcc.G, w),
+                    mpcc.H,
+                    ca.jacobian(mpcc.H, w),
+                ],
+            ),
+            sparse=(2, 4, 6),
+        )
+
+    # -- the pieces -------------------------------------------------------------
+
+    def _bnlp(self, w: np.ndarray, p: np.ndarray, mask: np.ndarray, stats: dict):
+        t0 = time.perf_counter()
+        w_b, status, iterations = self.branch.solve(w, p, mask)
+        stats["nlps"] += 1
+        stats["iterations"] += iterations
+        stats["time"] += time.perf_counter() - t0
+        ok = status in _IPOPT_OK and self._feasible(w_b, p)
+        return w_b, ok
+
+    def _feasible(self, w: np.ndarray, p: np.ndarray) -> bool:
+        mpcc = self.mpcc
+        return (
+            mpcc.constraint_violation(w, p) <= self.options.constraint_tol
+            and mpcc.complementarity_residual(w, p) <= self.homotopy_options.comp_tol
+        )
+
+    def _lpec(
+        self,
+        w: np.ndarray,
+        p: np.ndarray,
+        mask: np.ndarray,
+        rho: float,
+        *,
+        free: np.ndarray | None = None,
+        feasibility: bool = False,
+    ):
+        """Solve an LPEC at ``w``: ``(value, d, new_mask, n_free)``, or ``None``.
+
+        The pairs in ``free`` (default: the biactive ones) choose their zero
+        side by a binary; the others keep the side ``mask`` gives them.
+        ``feasibility``: minimise the violation of the linearised constraints
+        (elastic slacks) instead of the linearised objective, to find a branch
+        near an infeasible point.
+        """
+        mpcc = self.mpcc
+        grad, g, Jg, G, JG, H, JH = self._linearisation(w, p)
+        n = mpcc.n_w
+        if free is None:
+            tol = self.options.biactive_tol
+            free = np.flatnonzero((np.abs(G) <= tol) & (np.abs(H) <= tol))
+        nb = free.size
+        Jg, JG, JH = sp.csr_matrix(Jg), sp.csr_matrix(JG), sp.csr_matrix(JH)
+        g = np.asarray(g, float).ravel()
+        g_lo, g_hi = mpcc.lbg - g, mpcc.ubg - g
+        rows_g = np.flatnonzero(np.isfinite(g_lo) | np.isfinite(g_hi))
+        m = rows_g.size if feasibility else 0
+        # Variables: d (n), z (nb), then elastic slacks s+ and s- (m each).
+        n_var = n + nb + 2 * m
+        if feasibility:
+            c = np.concatenate([np.zeros(n + nb), np.ones(2 * m)])
+        else:
+            c = np.concatenate([np.asarray(grad, float).ravel(), np.zeros(nb)])
+        lb = np.concatenate([np.maximum(mpcc.lbw - w, -rho), np.zeros(nb), np.zeros(2 * m)])
+        ub = np.concatenate([np.minimum(mpcc.ubw - w, rho), np.ones(nb), np.full(2 * m, np.inf)])
+        lb, ub = np.minimum(lb, ub), np.maximum(lb, ub)
+        blocks, lo, hi = [], [], []
+
+        def add(A: sp.spmatrix, a_lo: np.ndarray, a_hi: np.ndarray) -> None:
+            keep = np.isfinite(a_lo) | np.isfinite(a_hi)
+            if np.any(keep):
+                blocks.append(A[np.flatnonzero(keep)])
+                lo.append(a_lo[keep])
+                hi.append(a_hi[keep])
+
+        def rows(J: sp.spmatrix, z_cols: sp.spmatrix | None = None) -> sp.spmatrix:
+            right = sp.csr_matrix((J.shape[0], nb)) if z_cols is None else z_cols
+            rest = sp.csr_matrix((J.shape[0], 2 * m))
+            return sp.hstack([J, right, rest], format="csr")
+
+        if feasibility:
+            eye = sp.identity(m, format="csr")
+            A = sp.hstack([Jg[rows_g], sp.csr_matrix((m, nb)), eye, -eye], format="csr")
+            add(A, g_lo[rows_g], g_hi[rows_g])
+        else:
+            add(rows(Jg), g_lo, g_hi)
+        # Pairs off the free set keep their branch: the zero side stays zero
+        # (linearised), the other nonnegative.
+        others = np.setdiff1d(np.arange(mpcc.n_comp), free)
+        for J, side, zero in ((JG, G, mask > 0.5), (JH, H, mask <= 0.5)):
+            on = others[zero[others]]
+            off = others[~zero[others]]
+            add(rows(J[on]), -side[on], -side[on])
+            add(rows(J[off]), -side[off], np.full(off.size, np.inf))
+        if nb:
+            # Binary z_i: z = 0 keeps G_i + dG_i = 0, z = 1 keeps H_i + dH_i = 0;
+            # the big M is the largest value a side can reach in the region.
+            JGb, JHb = JG[free], JH[free]
+            MG = np.abs(G[free]) + rho * np.asarray(abs(JGb).sum(axis=1)).ravel() + 1e-12
+            MH = np.abs(H[free]) + rho * np.asarray(abs(JHb).sum(axis=1)).ravel() + 1e-12
+            add(rows(JGb), -G[free], np.full(nb, np.inf))
+            add(rows(JHb), -H[free], np.full(nb, np.inf))
+            add(rows(JGb, -sp.diags(MG)), np.full(nb, -np.inf), -G[free])
+            add(rows(JHb, sp.diags(MH)), np.full(nb, -np.inf), MH - H[free])
+        constraints = []
+        if blocks:
+            A = sp.vstack(blocks, format="csr")
+            constraints = [so.LinearConstraint(A, np.concatenate(lo), np.concatenate(hi))]
+        integrality = np.concatenate([np.zeros(n), np.ones(nb), np.zeros(2 * m)])
+        assert integrality.size == n_var
+        with _quiet_stdout():
+            res = so.milp(
+                c,
+                constraints=constraints,
+                integrality=integrality,
+                bounds=so.Bounds(lb, ub),
+                options={"time_limit": 30.0, "disp": False},
+            )
+        if res.x is None:
+            return None
+        d = res.x[:n]
+        new_mask = mask.copy()
+        if nb:
+            new_mask[free] = (res.x[n : n + nb] < 0.5).astype(float)
+        return float(res.fun), d, new_mask, nb
+
+    def _projected_branch(self, w: np.ndarray, p: np.ndarray, stats: dict) -> np.ndarray | None:
+        """A feasible BNLP solution near an infeasible point, by a feasibility LPEC.
+
+        The pairs that are small on both sides (within ten times the worst
+        pair) choose their branch by binaries so that the linearised
+        constraints are met as closely as possible; that branch's BNLP is
+        solved from the moved point.
+        """
+        mpcc = self.mpcc
+        G, H = mpcc.complementarity_values(w, p)
+        small = np.minimum(np.abs(G), np.abs(H))
+        scale = 10.0 * max(float(small.max(initial=0.0)), self.options.biactive_tol)
+        free = np.flatnonzero((np.abs(G) <= scale) & (np.abs(H) <= scale))
+        if free.size > _MAX_BINARIES:
+            free = free[np.argsort(np.maximum(np.abs(G), np.abs(H))[free])[:_MAX_BINARIES]]
+        t0 = time.perf_counter()
+        out = self._lpec(w, p, branch_of(mpcc, w, p), 1.0, free=free, feasibility=True)
+        stats["lpecs"] = stats.get("lpecs", 0) + 1
+        stats["time"] += time.perf_counter() - t0
+        if out is None:
+            return None
+        _, d, new_mask, _ = out
+        w_b, ok = self._bnlp(w + d, p, new_mask, stats)
+        return w_b if ok else None
+
+    def stationarity_at(self, w: np.ndarray, p: np.ndarray | None = None) -> tuple[str, int]:
+        """Stationarity type (multipliers only, no LPEC) and biactive count of a point."""
+        p = self.mpcc.p0 if p is None else p
+        stats = {"nlps": 0, "iterations": 0, "time": 0.0}
+        return self._stationarity(w, p, branch_of(self.mpcc, w, p), stats)
+
+    def _stationarity(self, w: np.ndarray, p: np.ndarray, mask: np.ndarray, stats: dict):
+        """``(type, n_biactive)`` from the tightened NLP's multipliers at ``w``."""
+        G, H = self.mpcc.complementarity_values(w, p)
+        both = (np.abs(G) <= self.options.biactive_tol) & (np.abs(H) <= self.options.biactive_tol)
+        if not np.any(both):
+            return "S", 0
+        t0 = time.perf_counter()
+        _, status, iterations = self.branch.solve(w, p, mask, both=both)
+        stats["nlps"] += 1
+        stats["iterations"] += iterations
+        stats["time"] += time.perf_counter() - t0
+        nus = self.branch.side_multipliers(both) if status in _IPOPT_OK else None
+        kind = "unknown" if nus is None else classify_stationarity(*nus)
+        return kind, int(np.count_nonzero(both))
+
+    # -- the method -------------------------------------------------------------
+
+    def solve(
+        self,
+        w0: np.ndarray | None = None,
+        p: np.ndarray | None = None,
+        *,
+        time_limit: float = math.inf,
+    ) -> MpccResult:
+        """Run Phase I from ``w0`` (default the MPCC's) and Phase II from its point."""
+        mpcc, opts = self.mpcc, self.options
+        p = np.array(mpcc.p0 if p is None else p, dtype=float)
+        t_start = time.perf_counter()
+        branch_stats = {"nlps": 0, "iterations": 0, "time": 0.0}
+        found: list[np.ndarray] = []
+
+        def identify(w_k: np.ndarray, _residual: float) -> np.ndarray | None:
+            if time.perf_counter() - t_start > time_limit:
+                return None
+            w_b, ok = self._bnlp(w_k, p, branch_of(mpcc, w_k, p), branch_stats)
+            if ok:
+                found.append(w_b)
+                return w_b
+            return None
+
+        w_start = np.array(mpcc.w0 if w0 is None else w0, dtype=float)
+        phase1 = None
+        w = w_start
+        if opts.start == "given" and not self._feasible(w_start, p):
+            w_b, ok = self._bnlp(w_start, p, branch_of(mpcc, w_start, p), branch_stats)
+            w = w_b if ok else w
+        if opts.start == "homotopy" or not self._feasible(w, p):
+            # The branch of the guess is infeasible (or no guess): relax, with
+            # the fallback relaxations while no feasible point turns up.
+            for homotopy in [self.homotopy, *self._fallbacks]:
+                if phase1 is not None and time.perf_counter() - t_start > time_limit:
+                    break
+                remaining = max(time_limit - (time.perf_counter() - t_start), 1e-3)
+                run = homotopy.solve(
+                    w_start,
+                    p,
+                    finisher=identify,
+                    finish_below=opts.identify_below,
+                    time_limit=remaining,
+                )
+                phase1 = run if phase1 is None else _merged(phase1, run)
+                w = run.w
+                if not found:
+                    # Also after a failed homotopy: its last point may name the branch.
+                    w_b, ok = self._bnlp(w, p, branch_of(mpcc, w, p), branch_stats)
+                    if ok:
+                        w = w_b
+                    else:
+                        projected = self._projected_branch(w, p, branch_stats)
+                        if projected is not None:
+                            w = projected
+                if self._feasible(w, p):
+                    break
+        mask = branch_of(mpcc, w, p)
+        f = mpcc.objective_value(w, p)
+
+        # Phase II: LPECs from a feasible, complementary point.
+        lpec_stats = {"lpecs": 0, "time": 0.0}
+        certified = False
+        rho = opts.lpec_rho
+        if self._feasible(w, p):
+            while lpec_stats["lpecs"] < opts.max_lpec and rho >= opts.lpec_rho_min:
+                if time.perf_counter() - t_start > time_limit:
+                    break
+                t0 = time.perf_counter()
+                out = self._lpec(w, p, mask, rho)
+                lpec_stats["lpecs"] += 1
+                lpec_stats["time"] += time.perf_counter() - t0
+                if out is None:
+                    break
+                value, d, new_mask, nb = out
+                if value >= -opts.descent_tol * max(1.0, abs(f)):
+                    certified = True  # no descent within the trust region
+                    break
+                w_new, ok = self._bnlp(w + d, p, new_mask, branch_stats)
+                f_new = mpcc.objective_value(w_new, p) if ok else math.inf
+                if ok and f_new < f - opts.descent_tol * max(1.0, abs(f)):
+                    w, f, mask = w_new, f_new, branch_of(mpcc, w_new, p)
+                    rho = opts.lpec_rho
+                else:
+                    rho *= 0.1
+        kind, n_biactive = self._stationarity(w, p, mask, branch_stats)
+        if certified and kind in ("M", "C", "W", "unknown"):
+            kind = "B"
+        return self._result(w, p, phase1, kind, n_biactive, branch_stats, lpec_stats, t_start)
+
+    def _result(self, w, p, phase1, kind, n_biactive, branch_stats, lpec_stats, t_start):
+        mpcc = self.mpcc
+        if phase1 is None:  # started from a given point, no homotopy
+            n_w = mpcc.n_w
+            phase1 = MpccResult(
+                w=w,
+                f=math.nan,
+                comp_residual=math.nan,
+                status="solved",
+                message="started from the given point",
+                lam_x=np.zeros(n_w),
+                lam_g=np.zeros(int(mpcc.g.numel())),
+                nlp_stats=(),
+                cpu_time=0.0,
+            )
+        violation = mpcc.constraint_violation(w, p)
+        residual = mpcc.complementarity_residual(w, p)
+        solved = violation <= self.options.constraint_tol and residual <= (
+            self.homotopy_options.comp_tol
+        )
+        if solved:
+            status = "solved"
+            message = f"{kind}-stationary point, {n_biactive} biactive pairs"
+        else:
+            status = phase1.status if phase1.status != "solved" else "not_converged"
+            message = (
+                f"no feasible complementary point: violation {violation:.1e}, "
+                f"complementarity {residual:.1e} ({phase1.message})"
+            )
+        phases = (
+            PhaseStats(
+                "homotopy",
+                nlps=phase1.n_nlp,
+                ipopt_iterations=phase1.iterations,
+                time=sum(s.cpu_time for s in phase1.nlp_stats if math.isfinite(s.cpu_time)),
+            ),
+            PhaseStats(
+                "branch",
+                nlps=branch_stats["nlps"],
+                ipopt_iterations=branch_stats["iterations"],
+                time=branch_stats["time"],
+            ),
+            PhaseStats("lpec", lpecs=lpec_stats["lpecs"], time=lpec_stats["time"]),
+        )
+        return MpccResult(
+            w=w,
+            f=mpcc.objective_value(w, p),
+            comp_residual=residual,
+            status=status,
+            message=message,
+            lam_x=phase1.lam_x,
+            lam_g=phase1.lam_g,
+            nlp_stats=phase1.nlp_stats,
+            cpu_time=time.perf_counter() - t_start,
+            constraint_violation=violation,
+            stationarity=kind if solved else "unknown",
+            n_biactive=n_biactive,
+            phases=phases,
+        )
+
+
+def _merged(first: MpccResult, second: MpccResult) -> MpccResult:
+    """The second homotopy's outcome, with the work of both."""
+    return replace(
+        second,
+        nlp_stats=first.nlp_stats + second.nlp_stats,
+        cpu_time=first.cpu_time + second.cpu_time,
+    )
+
+
+@contextlib.contextmanager
+def _quiet_stdout():
+    """Silence C-level writes to stdout (HiGHS's MIP solver prints debug lines
+    that ``disp=False`` does not reach)."""
+    try:
+        fd = sys.stdout.fileno()
+    except (AttributeError, OSError, ValueError):  # no real stdout (captured)
+        yield
+        return
+    sys.stdout.flush()
+    saved = os.dup(fd)
+    with open(os.devnull, "w") as devnull:
+        os.dup2(devnull.fileno(), fd)
+        try:
+            yield
+        finally:
+            os.dup2(saved, fd)
+            os.close(saved)

@@ -1,0 +1,140 @@
+"""The MPCC entry point and the active-set method on problems with known answers."""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from fesd.mpcc import (
+    METHODS,
+    ActiveSetOptions,
+    ActiveSetSolver,
+    Mpcc,
+    classify_stationarity,
+    solve,
+)
+
+
+def _mpcc(f, w, G, H, *, g=None, lbg=(), ubg=(), lbw, ubw, w0) -> Mpcc:
+    return Mpcc(
+        w=w,
+        p=ca.SX.sym("p", 0),
+        f=f,
+        g=ca.SX(0, 1) if g is None else g,
+        lbg=list(lbg),
+        ubg=list(ubg),
+        G=G,
+        H=H,
+        lbw=lbw,
+        ubw=ubw,
+        w0=w0,
+        p0=[],
+    )
+
+
+def _two_minimisers(w0=(0.0, 0.0)) -> Mpcc:
+    # min (w1 - 1)^2 + (w2 - 1)^2, 0 <= w1 ⟂ w2 >= 0: minimisers (1, 0), (0, 1)
+    # with f = 1; the origin is C-stationary (nu = (-2, -2)), not B-stationary.
+    w = ca.SX.sym("w", 2)
+    return _mpcc(
+        (w[0] - 1) ** 2 + (w[1] - 1) ** 2,
+        w,
+        w[0:1],
+        w[1:2],
+        lbw=[0, 0],
+        ubw=[np.inf, np.inf],
+        w0=list(w0),
+    )
+
+
+def test_every_method_solves_the_two_minimiser_problem() -> None:
+    for method in METHODS:
+        result = solve(_two_minimisers(w0=(0.5, 0.2)), method)
+        assert result.success, (method, result.message)
+        # One of the two minimisers, to the homotopies' complementarity
+        # tolerance (1e-9) times the gradient (2).
+        assert abs(result.f - 1.0) <= 1e-6, method
+        assert result.comp_residual <= 1e-9 and result.constraint_violation <= 1e-6
+
+
+def test_origin_is_c_stationary_and_the_active_set_method_leaves_it() -> None:
+    mpcc = _two_minimisers()
+    kind, n_biactive = ActiveSetSolver(mpcc).stationarity_at(np.zeros(2))
+    assert (kind, n_biactive) == ("C", 1)
+    result = solve(mpcc, "active_set", start="given")
+    assert result.success, result.message
+    assert min(np.abs(result.w - [1, 0]).max(), np.abs(result.w - [0, 1]).max()) <= 1e-9
+    assert result.f == pytest.approx(1.0, abs=1e-12)
+    assert result.stationarity == "S" and result.n_biactive == 0
+    lpec = next(ph for ph in result.phases if ph.name == "lpec")
+    assert lpec.lpecs >= 2  # one found the descent, one certified the end
+
+
+def test_biactive_b_stationary_point_is_certified() -> None:
+    # min w1 + w2 + (w3 - 1)^2, 0 <= w1 ⟂ w2 >= 0: the minimiser (0, 0, 1) is
+    # biactive with multipliers (1, 1) >= 0: S- (hence B-) stationary; the
+    # LPEC finds no descent from it.
+    w = ca.SX.sym("w", 3)
+    mpcc = _mpcc(
+        w[0] + w[1] + (w[2] - 1) ** 2,
+        w,
+        w[0:1],
+        w[1:2],
+        lbw=[0, 0, -np.inf],
+        ubw=[np.inf] * 3,
+        w0=[0.0, 0.0, 1.0],
+    )
+    result = solve(mpcc, "active_set", start="given")
+    assert result.success, result.message
+    np.testing.assert_allclose(result.w, [0, 0, 1], atol=1e-9)
+    assert result.n_biactive == 1
+    assert result.stationarity in ("S", "B")
+    # The LPEC over the biactive pair ran and found no descent: the point
+    # was kept (no branch NLP after Phase I moved it).
+    lpec = next(ph for ph in result.phases if ph.name == "lpec")
+    assert lpec.lpecs == 1
+
+
+def test_stationarity_classes() -> None:
+    assert classify_stationarity([1.0], [1.0]) == "S"
+    assert classify_stationarity([2.0, -1.0], [1.0, 0.0]) == "M"
+    assert classify_stationarity([-1.0], [-2.0]) == "C"
+    assert classify_stationarity([-1.0], [2.0]) == "W"
+
+
+def test_infeasible_first_branch_is_recovered() -> None:
+    # 0 <= w1 ⟂ w2 >= 0 with w1 <= 0.5 and w1 + w2 >= 1: only the branch
+    # w1 = 0, w2 >= 1 is feasible; the guess (0.5, 0) names the other one.
+    # Minimiser of (w1 - 1)^2 + w2^2 there: (0, 1), f = 2.
+    w = ca.SX.sym("w", 2)
+    mpcc = _mpcc(
+        (w[0] - 1) ** 2 + w[1] ** 2,
+        w,
+        w[0:1],
+        w[1:2],
+        g=w[0] + w[1],
+        lbg=[1.0],
+        ubg=[np.inf],
+        lbw=[0, 0],
+        ubw=[0.5, np.inf],
+        w0=[0.5, 0.0],
+    )
+    result = solve(mpcc, "active_set", start="given")
+    assert result.success, result.message
+    np.testing.assert_allclose(result.w, [0, 1], atol=1e-8)
+    assert result.f == pytest.approx(2.0, abs=1e-8)
+
+
+def test_solve_rejects_bad_input() -> None:
+    mpcc = _two_minimisers()
+    with pytest.raises(ValueError, match="^method:"):
+        solve(mpcc, "newton")
+    with pytest.raises(ValueError, match="^bogus: unknown option"):
+        solve(mpcc, "scholtes", bogus=1)
+    with pytest.raises(ValueError, match="^start:"):
+        ActiveSetOptions(start="nowhere")
+    with pytest.raises(ValueError, match="^fallback_relaxations:"):
+        ActiveSetOptions(fallback_relaxations=("magic",))
+    with pytest.raises(ValueError, match="^mpcc:"):
+        solve("not an mpcc")
