@@ -17,6 +17,7 @@ import numpy as np
 
 from fesd.mpcc.active_set import ActiveSetOptions, ActiveSetSolver
 from fesd.mpcc.homotopy import HomotopyOptions, HomotopySolver, MpccResult, PhaseStats
+from fesd.mpcc.polish import separable_support
 from fesd.mpcc.problem import Mpcc
 from fesd.mpcc.relaxations import RELAXATIONS
 
@@ -82,11 +83,39 @@ def solve(
     relaxation = options.pop("relaxation", "scholtes") if method == "active_set" else method
     parts = _split(method, options)
     homotopy = HomotopyOptions(relaxation=relaxation, **parts[0])
+    mpcc = _with_data_pairs_fixed(mpcc, mpcc.p0 if p is None else p, homotopy.comp_tol)
     if method == "active_set":
         solver = ActiveSetSolver(mpcc, ActiveSetOptions(**parts[1]), homotopy)
         return solver.solve(w0, p, time_limit=homotopy.time_limit)
     result = HomotopySolver(mpcc, homotopy).solve(w0, p)
     return _checked(mpcc, result, homotopy, p)
+
+
+def _with_data_pairs_fixed(mpcc: Mpcc, p: np.ndarray, comp_tol: float) -> Mpcc:
+    """``mpcc`` with the other side fixed to zero wherever a side is positive data.
+
+    A side that depends on parameters only is a number at ``p``; if it is
+    above ``comp_tol`` the pair holds only with the other side zero. A
+    relaxation sees that only once ``sigma`` falls below the product (never,
+    for data of 1e-9), so fix it up front where the other side is a
+    nonnegative combination of variables: through their bounds.
+    """
+    if mpcc.n_comp == 0:
+        return mpcc
+    G, H = mpcc.complementarity_values(mpcc.w0, p)
+    ubw = mpcc.ubw.copy()
+    changed = False
+    for data_side, values, other in ((mpcc.G, G, mpcc.H), (mpcc.H, H, mpcc.G)):
+        data = np.array([s == [] for s in separable_support(mpcc, data_side)], dtype=bool)
+        support = separable_support(mpcc, other)
+        for i in np.flatnonzero(data & (values > comp_tol)):
+            if support[i]:
+                ubw[support[i]] = np.minimum(ubw[support[i]], 0.0)
+                changed = True
+    if not changed:
+        return mpcc
+    lbw = np.minimum(mpcc.lbw, ubw)
+    return replace(mpcc, lbw=lbw, ubw=ubw, w0=np.clip(mpcc.w0, lbw, ubw))
 
 
 def _checked(
