@@ -6,6 +6,8 @@ checked only to the digits the table shows.
 
 from __future__ import annotations
 
+import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -245,3 +247,109 @@ def test_ocp_refine_is_retired(capsys: pytest.CaptureFixture[str]) -> None:
 def test_ocp_unknown_problem_is_usage_error(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["ocp", "no-such-problem"]) == 2
     assert "invalid choice" in capsys.readouterr().err
+
+
+# -- fesd mpcc ------------------------------------------------------------------
+
+
+def _nosbench_problems() -> Path | None:
+    """The NOSBENCH dev subset: $FESD_NOSBENCH_DIR or ../shared/nosbench-dev beside the repo."""
+    candidates = []
+    if os.environ.get("FESD_NOSBENCH_DIR"):
+        candidates.append(Path(os.environ["FESD_NOSBENCH_DIR"]))
+    candidates.append(Path(__file__).resolve().parents[2] / "shared" / "nosbench-dev")
+    for base in candidates:
+        for d in (base / "problems", base):
+            if d.is_dir() and any(d.glob("*.json*")):
+                return d
+    return None
+
+
+def _smallest_nosbench_problem() -> Path:
+    d = _nosbench_problems()
+    if d is None:
+        pytest.skip(
+            "NOSBENCH dev subset not found (set FESD_NOSBENCH_DIR, or ../shared/nosbench-dev)"
+        )
+    files = [p for p in d.iterdir() if p.name.endswith((".json", ".json.gz"))]
+    return min(files, key=lambda p: (p.stat().st_size, p.name))
+
+
+def test_mpcc_json(capsys: pytest.CaptureFixture[str]) -> None:
+    path = _smallest_nosbench_problem()
+    args = ["mpcc", str(path), "--method", "scholtes", "--time-limit", "30", "--json"]
+    assert main(args) == 0
+    out = json.loads(capsys.readouterr().out)  # one JSON object, nothing else
+    assert out["problem"] == path.name.removesuffix(".gz").removesuffix(".json")
+    assert out["method"] == "scholtes"
+    assert out["status"] == "solved" and out["solved"] is True
+    assert out["comp_residual"] <= 1e-9
+    assert out["constraint_violation"] <= 1e-6
+    assert isinstance(out["objective"], float)
+    assert out["stationarity"] in ("S", "B", "M", "C", "W", "unknown")
+    assert isinstance(out["n_biactive"], int)
+    assert out["time"] > 0
+    assert [ph["name"] for ph in out["phases"]] == ["homotopy"]
+    assert out["phases"][0]["nlps"] >= 1
+
+
+def test_mpcc_tables(capsys: pytest.CaptureFixture[str]) -> None:
+    path = _smallest_nosbench_problem()
+    assert main(["mpcc", str(path), "--time-limit", "30"]) == 0
+    out = capsys.readouterr().out
+    for label in ("status", "objective", "comp. residual", "violation", "stationarity"):
+        assert label in out
+    assert "n_biactive" in out and "phases" in out and "LPECs" in out
+    assert "active_set" in out  # the default method
+
+
+def test_mpcc_not_solved_returns_1(capsys: pytest.CaptureFixture[str]) -> None:
+    path = _smallest_nosbench_problem()
+    args = ["mpcc", str(path), "--method", "scholtes", "--time-limit", "0.001", "--json"]
+    assert main(args) == 1
+    captured = capsys.readouterr()
+    assert json.loads(captured.out)["solved"] is False
+    assert "not solved" in captured.err
+
+
+def test_mpcc_missing_file_is_usage_error(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    missing = tmp_path / "NOPE_001.json.gz"
+    assert main(["mpcc", str(missing)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and str(missing) in err
+
+
+def test_mpcc_unreadable_file_is_usage_error(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    bad = tmp_path / "BAD_001.json"
+    bad.write_text("{}")
+    assert main(["mpcc", str(bad)]) == 2
+    assert str(bad) in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    ("args", "text"),
+    [
+        (["--method", "newton"], "invalid choice"),
+        (["--time-limit", "soon"], "--time-limit"),
+        (["--time-limit", "-1"], "--time-limit"),
+    ],
+)
+def test_mpcc_bad_options_are_usage_errors(
+    tmp_path: Path, args: list[str], text: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    path = tmp_path / "X_001.json"
+    path.write_text("{}")
+    assert main(["mpcc", str(path), *args]) == 2
+    assert text in capsys.readouterr().err
+
+
+def test_mpcc_method_choices_come_from_methods() -> None:
+    from fesd.mpcc import METHODS
+
+    sub = build_parser()._subparsers._group_actions[0].choices["mpcc"]
+    (action,) = [a for a in sub._actions if a.dest == "method"]
+    assert list(action.choices) == list(METHODS)

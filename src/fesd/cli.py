@@ -13,7 +13,10 @@ invalid option value, printed as ``error: <message>``).
 from __future__ import annotations
 
 import argparse
+import json
+import math
 import sys
+import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -26,7 +29,7 @@ from fesd.discretization.options import (
     STEP_EQUILIBRATION_MODES,
     DiscretizationOptions,
 )
-from fesd.mpcc import HomotopyOptions
+from fesd.mpcc import DEFAULT_METHOD, METHODS, HomotopyOptions
 from fesd.results import SimResult
 from fesd.rk import SCHEMES
 from fesd.simulate import simulate
@@ -399,6 +402,139 @@ def _run_ocp(args: argparse.Namespace) -> int:
     return _run_stewart_anitescu(options, cfg, args.plot)
 
 
+# -- fesd mpcc ------------------------------------------------------------------
+
+
+def _add_mpcc_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "file", metavar="FILE.json[.gz]", type=Path, help="a NOSBENCH problem (.json or .json.gz)"
+    )
+    parser.add_argument(
+        "--method",
+        choices=list(METHODS),
+        default=DEFAULT_METHOD,
+        help=f"MPCC method (default: {DEFAULT_METHOD})",
+    )
+    parser.add_argument(
+        "--time-limit",
+        metavar="S",
+        type=float,
+        help="seconds for the whole solve, also the limit of each NLP (default: none)",
+    )
+    parser.add_argument(
+        "--json", action="store_true", help="print one JSON object instead of the tables"
+    )
+
+
+def _finite_or_none(value: float) -> float | None:
+    value = float(value)
+    return value if math.isfinite(value) else None
+
+
+def _load_mpcc(path: Path):
+    from fesd.mpcc import load_nosbench
+
+    if not path.is_file():
+        raise ValueError(f"{path}: no such file")
+    try:
+        return load_nosbench(path)
+    except (OSError, EOFError, KeyError, RuntimeError, ValueError) as err:
+        raise ValueError(f"{path}: not a readable NOSBENCH problem ({err})") from err
+
+
+def _run_mpcc(args: argparse.Namespace) -> int:
+    from fesd.mpcc import solve
+
+    options: dict[str, float] = {}
+    if args.time_limit is not None:
+        if not args.time_limit > 0:
+            raise ValueError(f"--time-limit: expected a positive number, got {args.time_limit}")
+        options = {"time_limit": args.time_limit}
+        if math.isfinite(args.time_limit):
+            options["max_cpu_time"] = args.time_limit
+    mpcc = _load_mpcc(args.file)
+    start = time.perf_counter()
+    result = solve(mpcc, args.method, **options)
+    wall = time.perf_counter() - start
+    phases = [
+        {
+            "name": ph.name,
+            "nlps": int(ph.nlps),
+            "lpecs": int(ph.lpecs),
+            "ipopt_iterations": int(ph.ipopt_iterations),
+            "time": _finite_or_none(ph.time),
+        }
+        for ph in result.phases
+    ]
+    solved = result.status == "solved"
+    if args.json:
+        out = {
+            "problem": mpcc.name,
+            "file": str(args.file),
+            "method": args.method,
+            "n_w": mpcc.n_w,
+            "n_comp": mpcc.n_comp,
+            "status": result.status,
+            "solved": solved,
+            "message": result.message,
+            "objective": _finite_or_none(result.f),
+            "comp_residual": _finite_or_none(result.comp_residual),
+            "constraint_violation": _finite_or_none(result.constraint_violation),
+            "stationarity": result.stationarity,
+            "n_biactive": int(result.n_biactive),
+            "time": _finite_or_none(result.cpu_time),
+            "wall_time": wall,
+            "phases": phases,
+        }
+        print(json.dumps(out, allow_nan=False))
+    else:
+        problem = [
+            ("name", mpcc.name),
+            ("file", str(args.file)),
+            (
+                "size",
+                f"{mpcc.n_w} variables, {int(mpcc.g.numel())} constraints, "
+                f"{mpcc.n_comp} complementarity pairs",
+            ),
+            ("method", args.method),
+        ]
+        if args.time_limit is not None:
+            problem.append(("time limit", f"{args.time_limit:g} s"))
+        print(_table("problem", problem))
+        print()
+        rows = [
+            ("status", result.status),
+            ("message", result.message),
+            ("objective", _fmt(result.f)),
+            ("comp. residual", f"{result.comp_residual:.3e}  (max_i min(|G_i|, |H_i|))"),
+            ("violation", f"{result.constraint_violation:.3e}  (bounds, g, G >= 0, H >= 0)"),
+            ("stationarity", result.stationarity),
+            ("n_biactive", str(result.n_biactive)),
+            ("time", f"{result.cpu_time:.3f} s"),
+        ]
+        print(_table("result", rows))
+        if phases:
+            print()
+            print(
+                _table(
+                    "phases",
+                    [
+                        (
+                            ph["name"],
+                            f"{ph['nlps']} NLPs, {ph['lpecs']} LPECs, "
+                            f"{ph['ipopt_iterations']} IPOPT iterations, "
+                            f"{ph['time'] or 0.0:.3f} s",
+                        )
+                        for ph in phases
+                    ],
+                )
+            )
+    if not solved:
+        print(f"not solved ({result.status}): {result.message}", file=sys.stderr)
+        return 1
+    return 0
+
+
 # -- registry and entry point -------------------------------------------------
 
 #: All subcommands, by name. Add a command by adding an entry.
@@ -412,6 +548,11 @@ SUBCOMMANDS: dict[str, Subcommand] = {
         help="solve a built-in optimal control problem with FESD and standard time stepping",
         add_arguments=_add_ocp_arguments,
         run=_run_ocp,
+    ),
+    "mpcc": Subcommand(
+        help="solve one NOSBENCH MPCC (.json or .json.gz) with a fesd.mpcc method",
+        add_arguments=_add_mpcc_arguments,
+        run=_run_mpcc,
     ),
 }
 

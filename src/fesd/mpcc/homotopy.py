@@ -332,6 +332,8 @@ class HomotopySolver:
                     break
             sigma *= kappa
         else:
+            # Earlier NLPs may have failed and been retried: what ended it is the count.
+            status = "not_converged"
             message = (
                 f"{opts.max_homotopy_iter} NLPs solved, complementarity residual "
                 f"{residual:.2e} > {opts.comp_tol:.1e}"
