@@ -7,12 +7,12 @@ checked only to the digits the table shows.
 from __future__ import annotations
 
 import json
-import os
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
+from nosbench_data import MISSING, nosbench_problems
 
 import fesd
 from fesd import cli
@@ -252,25 +252,10 @@ def test_ocp_unknown_problem_is_usage_error(capsys: pytest.CaptureFixture[str]) 
 # -- fesd mpcc ------------------------------------------------------------------
 
 
-def _nosbench_problems() -> Path | None:
-    """The NOSBENCH dev subset: $FESD_NOSBENCH_DIR or ../shared/nosbench-dev beside the repo."""
-    candidates = []
-    if os.environ.get("FESD_NOSBENCH_DIR"):
-        candidates.append(Path(os.environ["FESD_NOSBENCH_DIR"]))
-    candidates.append(Path(__file__).resolve().parents[2] / "shared" / "nosbench-dev")
-    for base in candidates:
-        for d in (base / "problems", base):
-            if d.is_dir() and any(d.glob("*.json*")):
-                return d
-    return None
-
-
 def _smallest_nosbench_problem() -> Path:
-    d = _nosbench_problems()
+    d = nosbench_problems()
     if d is None:
-        pytest.skip(
-            "NOSBENCH dev subset not found (set FESD_NOSBENCH_DIR, or ../shared/nosbench-dev)"
-        )
+        pytest.skip(MISSING)
     files = [p for p in d.iterdir() if p.name.endswith((".json", ".json.gz"))]
     return min(files, key=lambda p: (p.stat().st_size, p.name))
 

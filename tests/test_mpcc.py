@@ -7,6 +7,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 import pytest
+from nosbench_data import MISSING, nosbench_problems
 
 from fesd.mpcc import (
     BranchNewton,
@@ -18,7 +19,7 @@ from fesd.mpcc import (
     relax,
 )
 
-NOSBENCH = Path(__file__).resolve().parents[2] / "shared" / "nosbench-dev" / "problems"
+NOSBENCH = nosbench_problems() or Path("missing")
 
 
 def _corner_mpcc(w0=(0.6, 0.3), lb=0.0) -> Mpcc:
@@ -157,7 +158,7 @@ def test_branch_nlp_solves_the_tightened_problem() -> None:
     np.testing.assert_allclose(w, [0.0, 1.0], atol=1e-8)  # x fixed to 0, y free: (0, 1)
 
 
-@pytest.mark.skipif(not NOSBENCH.exists(), reason="shared/nosbench-dev not available")
+@pytest.mark.skipif(not NOSBENCH.exists(), reason=MISSING)
 def test_nosbench_problem_loads_and_solves() -> None:
     path = NOSBENCH / "CLS1D_001_001_002_1_GL_CLS_3_ELC_0.json.gz"
     mpcc = load_nosbench(path)

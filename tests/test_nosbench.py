@@ -16,6 +16,7 @@ import time
 from pathlib import Path
 
 import pytest
+from nosbench_data import MISSING, nosbench_problems
 
 REPO = Path(__file__).resolve().parents[1]
 SCRIPT = REPO / "benchmarks" / "nosbench.py"
@@ -32,23 +33,10 @@ def _load_runner():
 nosbench = _load_runner()
 
 
-def nosbench_problems() -> Path | None:
-    """The dev subset's problem directory: $FESD_NOSBENCH_DIR or ../shared/nosbench-dev."""
-    candidates = []
-    if os.environ.get("FESD_NOSBENCH_DIR"):
-        candidates.append(Path(os.environ["FESD_NOSBENCH_DIR"]))
-    candidates.append(Path(__file__).resolve().parents[2] / "shared" / "nosbench-dev")
-    for base in candidates:
-        for d in (base / "problems", base):
-            if d.is_dir() and any(d.glob("*.json*")):
-                return d
-    return None
-
-
 PROBLEMS = nosbench_problems()
 needs_data = pytest.mark.skipif(
     PROBLEMS is None,
-    reason="NOSBENCH dev subset not found (set FESD_NOSBENCH_DIR, or ../shared/nosbench-dev)",
+    reason=MISSING,
 )
 
 
