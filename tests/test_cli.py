@@ -260,6 +260,32 @@ def _smallest_nosbench_problem() -> Path:
     return min(files, key=lambda p: (p.stat().st_size, p.name))
 
 
+def test_mpcc_default_method_on_the_smallest_dev_problems(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    # The six smallest problems of the dev subset through `fesd mpcc` with the
+    # default method (active set). The status must be honest on each (solved
+    # exactly when the point meets the suite's criterion, exit code to match);
+    # they are CLS1D instances 002 (solved by every method) and 003 (by none
+    # of those measured), so three must be solved.
+    d = nosbench_problems()
+    if d is None:
+        pytest.skip(MISSING)
+    files = sorted(
+        (p for p in d.iterdir() if p.name.endswith((".json", ".json.gz"))),
+        key=lambda p: (p.stat().st_size, p.name),
+    )[:6]
+    solved = 0
+    for path in files:
+        code = main(["mpcc", str(path), "--time-limit", "60", "--json"])
+        out = json.loads(capsys.readouterr().out)
+        meets = out["constraint_violation"] <= 1e-6 and out["comp_residual"] <= 1e-9
+        assert out["method"] == "active_set"
+        assert out["solved"] == meets and code == (0 if meets else 1), path.name
+        solved += meets
+    assert solved >= 3
+
+
 def test_mpcc_json(capsys: pytest.CaptureFixture[str]) -> None:
     path = _smallest_nosbench_problem()
     args = ["mpcc", str(path), "--method", "scholtes", "--time-limit", "30", "--json"]
