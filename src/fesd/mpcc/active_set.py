@@ -83,7 +83,7 @@ class ActiveSetOptions:
 
     start: str = "homotopy"
     fallback_relaxations: tuple[str, ...] = ("scholtes_linf",)
-    identify_below: float = 1e-3
+    identify_below: float = 1e-6
     biactive_tol: float = 1e-8
     lpec_rho: float = 1e-1
     lpec_rho_min: float = 1e-6
