@@ -205,3 +205,16 @@ def test_stewart_anitescu_elements_do_not_collapse() -> None:
         h_nominal = ocp_examples.SA_T_FINAL / result.h.size
         assert result.h.min() >= 1e-9 * h_nominal
         assert result.switch_times.size == 1
+
+
+@pytest.mark.parametrize("scheme", ["rk4", "heun", "explicit_euler"])
+def test_explicit_schemes_keep_working_with_exit_conditions(scheme: str) -> None:
+    # RK4 repeats the node 1/2: the exit conditions' slope weights must cope.
+    # The crossing's solution is piecewise linear, which every scheme
+    # integrates exactly once the switch is on a boundary (round-off bound).
+    from fesd.systems import crossing
+
+    bench = crossing()
+    result = fesd.simulate(bench.model, bench.x0, bench.t_final, 10, scheme=scheme)
+    assert result.success, result.message
+    np.testing.assert_allclose(result.x_final, bench.x_final, atol=1e-12, rtol=0)

@@ -358,3 +358,25 @@ def test_bad_order_and_name() -> None:
         ButcherTableau(name="x", A=[[0.0]], b=[1.0], c=[0.0], order=0)
     with pytest.raises(ValueError, match="name"):
         ButcherTableau(name="", A=[[0.0]], b=[1.0], c=[0.0], order=1)
+
+
+@pytest.mark.parametrize(
+    ("name", "n_stages"),
+    [("radau_iia", 3), ("gauss_legendre", 2), ("lobatto_iiia", 3), ("rk4", None)],
+)
+def test_start_slope_weights_differentiate_polynomials(name: str, n_stages) -> None:
+    tab = tableau(name, n_stages) if n_stages else tableau(name)
+    d = tab.start_slope_weights
+    nodes = np.concatenate([[0.0], tab.c])
+    # Exact for polynomials up to the number of distinct nodes minus one.
+    degree = np.unique(nodes).size - 1
+    for k in range(degree + 1):
+        expected = 1.0 if k == 1 else 0.0
+        assert d @ nodes**k == pytest.approx(expected, abs=1e-12)
+
+
+def test_end_weights_interpolate_to_the_right_end() -> None:
+    tab = tableau("gauss_legendre", 3)
+    for k in range(3):  # exact up to degree n_s - 1
+        assert tab.end_weights @ tab.c**k == pytest.approx(1.0, abs=1e-12)
+    np.testing.assert_array_equal(tableau("radau_iia", 2).end_weights, [0.0, 1.0])

@@ -169,25 +169,28 @@ class ButcherTableau:
         """Weights ``d`` with ``z'(0) = sum_i d_i z_i`` (per unit ``tau``), shape ``(n_s + 1,)``.
 
         ``z_0`` is the value at the element's left end, ``z_1..z_ns`` the stage
-        values; the slope is that of their interpolating polynomial (the left
-        end value is not used when ``c[0] == 0``, where it is the first
-        stage's). Used to see where a multiplier heads after a boundary.
+        values; the slope is that of their interpolating polynomial through
+        the distinct nodes (a node that repeats, like ``c[0] == 0`` or RK4's
+        two 1/2, is used at its first occurrence). Used to see where a
+        multiplier heads after a boundary.
         """
-        if np.unique(self.c).size != self.n_stages:
-            raise ValueError(f"{self.name}: stage nodes must be distinct to interpolate")
-        with_start = abs(float(self.c[0])) > _PROPERTY_TOL
-        nodes = np.concatenate([[0.0], self.c]) if with_start else self.c
+        # Values at 0 and every distinct node (a repeated node, as in RK4, is
+        # used once; the left end value too where the first stage sits there).
+        points = np.concatenate([[0.0], self.c])
+        _, first = np.unique(np.round(points / _PROPERTY_TOL) * _PROPERTY_TOL, return_index=True)
+        used = np.sort(first)
+        nodes = points[used]
         # l_j'(0) from the product formula of the Lagrange basis.
         n = nodes.size
-        d = np.zeros(n)
+        d = np.zeros(points.size)
         for j in range(n):
             others = [m for m in range(n) if m != j]
             denom = np.prod([nodes[j] - nodes[m] for m in others])
             total = 0.0
             for k in others:
                 total += np.prod([0.0 - nodes[m] for m in others if m != k])
-            d[j] = total / denom
-        return d if with_start else np.concatenate([[0.0], d])
+            d[used[j]] = total / denom
+        return d
 
     def __repr__(self) -> str:
         return f"ButcherTableau(name={self.name!r}, n_stages={self.n_stages}, order={self.order})"
