@@ -274,12 +274,12 @@ class StepProblem:
         changes = []
         offset = 0
         for k, (sub, regions) in enumerate(zip(self.model.subsystems, active, strict=True)):
-            in_k = np.zeros(lam_min.size, dtype=bool)
-            in_k[offset : offset + sub.n_f] = True
+            sl = slice(offset, offset + sub.n_f)
             offset += sub.n_f
-            local = np.flatnonzero(in_k) - (offset - sub.n_f)
-            entering = frozenset(local[lam_min[in_k] < -tol].tolist()) - regions
-            leaving = frozenset(local[theta_min[in_k] < -tol].tolist()) & regions
+            in_k = np.zeros(lam_min.size, dtype=bool)
+            in_k[sl] = True
+            entering = frozenset(np.flatnonzero(lam_min[sl] < -tol).tolist()) - regions
+            leaving = frozenset(np.flatnonzero(theta_min[sl] < -tol).tolist()) & regions
             options = []
             if entering:
                 options += [entering, regions | entering]
@@ -333,8 +333,9 @@ class StepProblem:
         for sub, new, old in zip(self.model.subsystems, sets, active, strict=True):
             sl = slice(offset, offset + sub.n_f)
             offset += sub.n_f
+            carried = np.maximum(theta_prev[sl], 0.0)
             if new == old and theta_prev[sl].sum() > 0:
-                theta[sl] = np.maximum(theta_prev[sl], 0.0) / np.maximum(theta_prev[sl], 0.0).sum()
+                theta[sl] = carried / carried.sum()
         return {**guess, "theta": theta}
 
     def _switch_time_estimate(

@@ -43,14 +43,6 @@ class ProblemBuilder:
         self._rows: list[tuple[ca.SX, np.ndarray, np.ndarray, str]] = []
         self._pairs: list[tuple[ca.SX, ca.SX, str]] = []
         self._costs: list[tuple[ca.SX, str]] = []
-        self._homotopy_sigma: ca.SX | None = None
-
-    @property
-    def homotopy_sigma(self) -> ca.SX:
-        """A parameter that relaxation homotopies set to their ``sigma`` (0 elsewhere)."""
-        if self._homotopy_sigma is None:
-            self._homotopy_sigma = self.parameters.add("homotopy_sigma", 1, 0.0)
-        return self._homotopy_sigma
 
     def equal(self, expr: ca.SX, rhs: float | np.ndarray = 0.0, group: str = MAIN) -> None:
         """Add ``expr == rhs``."""
@@ -106,5 +98,4 @@ class ProblemBuilder:
             "ubw": self.variables.ubw,
             "w0": self.variables.w0,
             "p0": self.parameters.p0,
-            "homotopy_sigma": self._homotopy_sigma,
         }

@@ -17,7 +17,16 @@ from fesd.discretization.variables import BoundaryPoint, Element, StagePoint
 from fesd.reformulation.base import Reformulation, VarSpec
 from fesd.rk import ButcherTableau
 
-__all__ = ["add_point_variables", "build_element"]
+__all__ = ["add_point_variables", "build_element", "weighted_sum"]
+
+
+def weighted_sum(weights, terms) -> ca.SX:
+    """``sum_i weights[i] * terms[i]`` of equally shaped SX terms, skipping zero weights."""
+    terms = list(terms)
+    return sum(
+        (float(w) * t for w, t in zip(weights, terms, strict=True) if w != 0.0),
+        ca.SX.zeros(terms[0].shape),
+    )
 
 
 def add_point_variables(
@@ -72,27 +81,21 @@ def build_element(
     rhs = tuple(reformulation.rhs(s.x, u, p, s.alg) for s in stages)
 
     for i, stage in enumerate(stages):
-        increment = sum(
-            (float(tab.A[i, j]) * rhs[j] for j in range(n_s) if tab.A[i, j] != 0.0),
-            ca.SX.zeros(n_x),
-        )
-        builder.equal(stage.x - x_start - h * increment)
+        builder.equal(stage.x - x_start - h * weighted_sum(tab.A[i], rhs))
         builder.equal(reformulation.stage_conditions(stage.x, p, stage.alg))
 
     sides = [reformulation.stage_side(s.alg) for s in stages]
-    side_end = sum(
-        (float(w) * side for w, side in zip(tab.end_weights, sides, strict=True) if w != 0.0),
-        ca.SX.zeros(sides[0].shape),
-    )
-    increment = sum((float(tab.b[i]) * rhs[i] for i in range(n_s)), ca.SX.zeros(n_x))
+    side_end = weighted_sum(tab.end_weights, sides)
     # Projection of the end point onto a sliding surface (see below).
-    projected = bool(boundary_point) and not tab.is_stiffly_accurate
-    projected = projected and bool(reformulation.end_layout())
+    projected = (
+        bool(boundary_point) and not tab.is_stiffly_accurate and bool(reformulation.end_layout())
+    )
     alg_projection: dict[str, ca.SX] = {}
     if tab.is_stiffly_accurate:
         x_end = stages[-1].x
     else:
         x_end = builder.variables.add(f"{label}.x_end", n_x)
+        increment = weighted_sum(tab.b, rhs)
         if projected:
             # Gauss-Legendre's end point drifts off a sliding manifold (its stages
             # lie on it, the end does not), while the boundary multipliers ask it

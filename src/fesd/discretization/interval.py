@@ -12,7 +12,7 @@ from __future__ import annotations
 import casadi as ca
 
 from fesd.discretization.builder import BRANCH, EXACT, HOMOTOPY, ProblemBuilder
-from fesd.discretization.element import build_element
+from fesd.discretization.element import build_element, weighted_sum
 from fesd.discretization.options import DiscretizationOptions
 from fesd.discretization.variables import BoundaryPoint, Element, ExitCondition, Interval
 from fesd.reformulation.base import Reformulation
@@ -149,15 +149,13 @@ def _step_equilibration(
     exact: list[tuple[ca.SX, ca.SX]] = []
     if mode == "none":
         return ()
+    # Normalised by hbar so that the weights mean the same for every step size.
+    deviation = sum(((e.h - hbar) / hbar) ** 2 for e in elements)
     if mode == "exact" and options.rho_h_homotopy > 0:
         # Homotopy steering (see DiscretizationOptions.rho_h_homotopy).
-        builder.add_cost(
-            options.rho_h_homotopy * sum(((e.h - hbar) / hbar) ** 2 for e in elements),
-            group=HOMOTOPY,
-        )
+        builder.add_cost(options.rho_h_homotopy * deviation, group=HOMOTOPY)
     if mode == "heuristic_mean":
-        # Normalised by hbar so that rho_h means the same for every step size.
-        builder.add_cost(rho * sum(((e.h - hbar) / hbar) ** 2 for e in elements))
+        builder.add_cost(rho * deviation)
         return ()
     dhs = [(elements[n].h - elements[n - 1].h) / hbar for n in range(1, len(elements))]
     if mode == "heuristic_diff":
@@ -221,10 +219,7 @@ def _exit_conditions(
         if not (isinstance(jump, float) and jump == 0.0):
             sides = [reformulation.point_side(back.alg)]
             sides += [reformulation.point_side(s.alg) for s in element.stages]
-            lam_slope = sum(
-                (float(d) * side for d, side in zip(slope, sides, strict=True) if d != 0.0),
-                ca.SX.zeros(sides[0].shape),
-            )
+            lam_slope = weighted_sum(slope, sides)
             builder.bound(jump * xi * back.side_end * lam_slope, 0.0, float("inf"), group=BRANCH)
     return tuple(out)
 

@@ -220,7 +220,6 @@ class ActiveSetSolver:
         rows_g = np.flatnonzero(np.isfinite(g_lo) | np.isfinite(g_hi))
         m = rows_g.size if feasibility else 0
         # Variables: d (n), z (nb), then elastic slacks s+ and s- (m each).
-        n_var = n + nb + 2 * m
         if feasibility:
             c = np.concatenate([np.zeros(n + nb), np.ones(2 * m)])
         else:
@@ -271,7 +270,6 @@ class ActiveSetSolver:
             A = sp.vstack(blocks, format="csr")
             constraints = [so.LinearConstraint(A, np.concatenate(lo), np.concatenate(hi))]
         integrality = np.concatenate([np.zeros(n), np.ones(nb), np.zeros(2 * m)])
-        assert integrality.size == n_var
         with _quiet_stdout():
             res = so.milp(
                 c,

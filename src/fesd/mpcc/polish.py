@@ -112,6 +112,9 @@ class BranchNlp:
         self.mpcc = mpcc
         self._support_G = separable_support(mpcc, mpcc.G)
         self._support_H = separable_support(mpcc, mpcc.H)
+        # Sides made of data only (no decision variable).
+        self._data_G = np.array([s == [] for s in self._support_G], dtype=bool)
+        self._data_H = np.array([s == [] for s in self._support_H], dtype=bool)
         # Slacks: non-separable G entries, non-separable H entries, then switchable.
         self._G_rows = [i for i, s in enumerate(self._support_G) if s is None]
         self._H_rows = [i for i, s in enumerate(self._support_H) if s is None]
@@ -169,10 +172,8 @@ class BranchNlp:
         # A side made of data only cannot be made zero: where it is not zero
         # already, the other side must be.
         G0, H0 = mpcc.complementarity_values(w0, p)
-        data_G = np.array([s == [] for s in self._support_G], dtype=bool)
-        data_H = np.array([s == [] for s in self._support_H], dtype=bool)
-        flip_G = zero_G & data_G & (np.abs(G0) > 0)
-        flip_H = zero_H & data_H & (np.abs(H0) > 0)
+        flip_G = zero_G & self._data_G & (np.abs(G0) > 0)
+        flip_H = zero_H & self._data_H & (np.abs(H0) > 0)
         zero_G, zero_H = (zero_G & ~flip_G) | flip_H, (zero_H & ~flip_H) | flip_G
         if both is not None:
             zero_G, zero_H = zero_G | both, zero_H | both
@@ -270,6 +271,9 @@ class BranchNewton:
         ineq = np.flatnonzero(mpcc.lbg < mpcc.ubg)
         self._eq_rhs = mpcc.lbg[eq]
         self._ineq = ineq
+        # Per pair and side: the variables a zero side forces to zero (None if
+        # the side is not a nonnegative combination of variables).
+        self._zero_support = (separable_support(mpcc, mpcc.G), separable_support(mpcc, mpcc.H))
         mask = ca.SX.sym("mask", mpcc.n_comp)
         g_eq = mpcc.g[eq.tolist()] if eq.size else ca.SX(0, 1)
         r = ca.vertcat(g_eq, self._zero_rows(mask))
@@ -281,9 +285,6 @@ class BranchNewton:
             sparse=() if mpcc.n_w <= _DENSE_MAX else (1,),
         )
         self._free_default = mpcc.lbw < mpcc.ubw
-        # Per pair and side: the variables a zero side forces to zero (None if
-        # the side is not a nonnegative combination of variables).
-        self._zero_support = (separable_support(mpcc, mpcc.G), separable_support(mpcc, mpcc.H))
         # Branches recur from step to step: remember what each one forces to zero.
         self._forced_zero_cache: dict[bytes, np.ndarray] = {}
         self._rhs = np.concatenate([self._eq_rhs, np.zeros(int(r.numel()) - eq.size)])
@@ -301,8 +302,9 @@ class BranchNewton:
         mpcc = self.mpcc
         per_variable: dict[int, list[ca.SX]] = {}
         rows: list[ca.SX] = []
-        for side, weight in ((mpcc.G, mask), (mpcc.H, 1 - mask)):
-            for i, support in enumerate(separable_support(mpcc, side)):
+        sides = ((mpcc.G, mask), (mpcc.H, 1 - mask))
+        for (side, weight), supports in zip(sides, self._zero_support, strict=True):
+            for i, support in enumerate(supports):
                 if support is None:
                     rows.append(weight[i] * side[i])
                 else:

@@ -47,10 +47,6 @@ class Mpcc:
     G, H : SX of equal length
         Complementarity pairs ``0 <= G ⟂ H >= 0``.
     lbw, ubw, w0 : arrays of ``len(w)``; p0 : array of ``len(p)``.
-    homotopy_sigma : SX symbol in ``p``, optional
-        A parameter that a relaxation homotopy sets to its current ``sigma``
-        (terms that steer the homotopy and fade with it); its value in ``p``
-        is used elsewhere.
     """
 
     w: ca.SX
@@ -66,7 +62,6 @@ class Mpcc:
     w0: np.ndarray
     p0: np.ndarray
     name: str = "mpcc"
-    homotopy_sigma: ca.SX | None = None
     _functions: dict = field(default_factory=dict, init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:

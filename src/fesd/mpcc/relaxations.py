@@ -127,13 +127,9 @@ def relax(mpcc: Mpcc, relaxation: str = "scholtes") -> RelaxedNlp:
         raise ValueError(f"relaxation: expected one of {list(RELAXATIONS)}, got {relaxation!r}")
     sigma = ca.SX.sym("sigma")
     G, H = mpcc.G, mpcc.H
-    f_mpcc, g_mpcc = mpcc.f, mpcc.g
-    if mpcc.homotopy_sigma is not None:
-        f_mpcc = ca.substitute(f_mpcc, mpcc.homotopy_sigma, sigma)
-        g_mpcc = ca.substitute(g_mpcc, mpcc.homotopy_sigma, sigma)
     w_index = {mpcc.w[i].name(): i for i in range(mpcc.n_w)}
     pieces = _Pieces()
-    pieces.row(g_mpcc, 0.0, 0.0)
+    pieces.row(mpcc.g, 0.0, 0.0)
     pieces.lbg[-1], pieces.ubg[-1] = mpcc.lbg, mpcc.ubg
     for side in (G, H):
         need = np.flatnonzero(_needs_sign_row(side, mpcc, w_index))
@@ -144,7 +140,7 @@ def relax(mpcc: Mpcc, relaxation: str = "scholtes") -> RelaxedNlp:
     return RelaxedNlp(
         x=ca.vertcat(mpcc.w, pieces.extra),
         p=ca.vertcat(mpcc.p, sigma),
-        f=f_mpcc + pieces.cost,
+        f=mpcc.f + pieces.cost,
         g=ca.vertcat(*pieces.rows),
         lbg=np.concatenate(pieces.lbg),
         ubg=np.concatenate(pieces.ubg),

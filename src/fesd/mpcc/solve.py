@@ -36,7 +36,7 @@ _CONSTRAINT_TOL = 1e-6
 def _split(method: str, options: dict) -> list[dict]:
     classes = METHODS[method]
     names = [{f.name for f in fields(cls)} for cls in classes]
-    valid = sorted(set().union(*names) - {"relaxation"} | {"time_limit"})
+    valid = sorted(set().union(*names) - {"relaxation"})
     unknown = sorted(set(options) - set(valid))
     if unknown:
         raise ValueError(

@@ -154,8 +154,9 @@ class StewartReformulation(Reformulation):
         """Stage algebraics at ``x`` with the given regions active (one set per subsystem).
 
         Weights are spread evenly over each active set; multipliers of active
-        regions are zero, the others follow from the indicator ``g(x)``. By
-        default the regions of smallest indicator are active.
+        regions are zero, the others follow from the indicator ``g(x)`` (at
+        least ``inactive_floor``). By default the regions of smallest
+        indicator are active.
         """
         (g,) = self._g_numeric(x, p)
         theta, lam = np.zeros_like(g), np.zeros_like(g)
