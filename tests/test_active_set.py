@@ -193,6 +193,36 @@ def test_the_time_limit_holds_inside_a_long_nlp() -> None:
     assert elapsed < 30.0
 
 
+def test_a_branch_dearer_than_its_relaxed_point_does_not_end_phase_one() -> None:
+    """CPWF_001_030 (STEP_7): at relaxed residual 1.4e-4 the point's branch NLP is
+    feasible but 2% dearer than the relaxed point (1295.7 against 1270.0), the
+    wrong branch. Accepting it (``branch_gap=inf``, the old rule) ends, after
+    Phase II, at 1270.19; going on with the homotopy reaches the objective of
+    plain Scholtes run to the end (1269.964), a different, independent method."""
+    import math
+
+    from nosbench_data import MISSING, nosbench_problems
+
+    from fesd.mpcc import load_nosbench
+
+    problems = nosbench_problems()
+    if not problems:
+        pytest.skip(MISSING)
+    path = next(problems.glob("CPWF_001_030_002_2_RIIA_STEP_7_FIL_0.json*"), None)
+    if path is None:
+        pytest.skip("CPWF_001_030_002_2_RIIA_STEP_7_FIL_0 is not in the dev subset")
+    mpcc = load_nosbench(path)
+    first = solve(mpcc, method="active_set", branch_gap=math.inf)
+    default = solve(mpcc, method="active_set")
+    scholtes = solve(mpcc, method="scholtes")
+    for result in (first, default, scholtes):
+        assert result.status == "solved", result.message
+    # Measured 1270.1939 against 1269.9640: far apart compared with the
+    # relative 1e-4 by which NOSBENCH calls an objective worse.
+    assert default.f < first.f - 1e-4 * abs(first.f)
+    assert abs(default.f - scholtes.f) <= 1e-6 * abs(scholtes.f)
+
+
 def _offset_pair(offset: float) -> Mpcc:
     """min (w1 + 1)^2 + (w2 - 1)^2  s.t.  0 <= c + w1 ⟂ w2 >= 0, w >= 0, c = ``offset``.
 

@@ -75,6 +75,14 @@ class ActiveSetOptions:
         yet). On large NOSBENCH problems the last homotopy steps cost the
         most (IPOPT struggles as ``sigma -> 0``) while the branch is often
         clear from a residual of 1e-4: its BNLP ends Phase I far earlier.
+    branch_gap : float
+        A Phase I branch NLP ends the homotopy only if its objective exceeds
+        the relaxed point's by at most ``branch_gap * max(1, |f|)``: the
+        relaxation's objective approaches the MPCC's from below, so a branch
+        much dearer than the relaxed point it came from is likely the wrong
+        one (on NOSBENCH dev, wrong branches were 0.06-3% dearer). Such a
+        point is kept, the homotopy goes on, and Phase I returns the best
+        point it found.
     biactive_tol : float
         A pair is biactive when both of its sides are below this.
     lpec_rho : float
@@ -97,6 +105,7 @@ class ActiveSetOptions:
     start: str = "homotopy"
     fallback_relaxations: tuple[str, ...] = ("scholtes_linf",)
     identify_below: float = 1e-3
+    branch_gap: float = 1e-4
     biactive_tol: float = 1e-8
     lpec_rho: float = 1e-1
     lpec_rho_min: float = 1e-6
@@ -116,6 +125,7 @@ class ActiveSetOptions:
             )
         for name in (
             "identify_below",
+            "branch_gap",
             "biactive_tol",
             "lpec_rho",
             "lpec_rho_min",
@@ -381,25 +391,30 @@ class ActiveSetSolver:
         t_start = time.perf_counter()
         self._deadline_at = t_start + time_limit
         branch_stats = {"nlps": 0, "iterations": 0, "time": 0.0}
-        found: list[np.ndarray] = []
+        # Feasible complementary BNLP points of Phase I, with their objectives.
+        found: list[tuple[float, np.ndarray]] = []
 
-        failed: set[bytes] = set()
+        tried: set[bytes] = set()
 
         def identify(w_k: np.ndarray, _residual: float) -> np.ndarray | None:
             if time.perf_counter() - t_start > time_limit:
                 return None
             mask = self.branch.branch_at(w_k, p)
             key = mask.tobytes()
-            if key in failed:
+            if key in tried:
                 # The same branch again: its BNLP (from a nearby point) failed
-                # already; relax further before trying a branch NLP again.
+                # or was dear already; relax further before trying another.
                 return None
+            tried.add(key)
             w_b, ok = self._bnlp(w_k, p, mask, branch_stats)
-            if ok:
-                found.append(w_b)
+            if not ok:
+                return None
+            f_b = mpcc.objective_value(w_b, p)
+            found.append((f_b, w_b))
+            f_relaxed = mpcc.objective_value(w_k, p)
+            if f_b <= f_relaxed + opts.branch_gap * max(1.0, abs(f_relaxed)):
                 return w_b
-            failed.add(key)
-            return None
+            return None  # likely the wrong branch: relax further, keep the point
 
         w_start = np.array(mpcc.w0 if w0 is None else w0, dtype=float)
         phase1 = None
@@ -423,11 +438,18 @@ class ActiveSetSolver:
                 )
                 phase1 = run if phase1 is None else _merged(phase1, run)
                 w = run.w
-                if not found:
-                    # Also after a failed homotopy: its last point may name the branch.
-                    w_b, ok = self._bnlp(w, p, self.branch.branch_at(w, p), branch_stats)
-                    if ok:
-                        w = w_b
+                if not run.finished:
+                    # The homotopy's end, or its branch (also after a failed
+                    # homotopy), against the dear branches found on the way.
+                    end = w if self._feasible(w, p) else None
+                    mask = self.branch.branch_at(w, p)
+                    if end is None and mask.tobytes() not in tried:
+                        w_b, ok = self._bnlp(w, p, mask, branch_stats)
+                        end = w_b if ok else None
+                    if end is not None:
+                        found.append((mpcc.objective_value(end, p), end))
+                    if found:
+                        w = min(found, key=lambda c: c[0])[1]
                     else:
                         projected = self._projected_branch(w, p, branch_stats)
                         if projected is not None:
