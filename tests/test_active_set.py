@@ -280,3 +280,33 @@ def test_a_feasible_branch_point_is_kept_when_ipopt_stops_at_its_iteration_limit
     result = solve(mpcc, "active_set", start="given", max_iter=1)
     assert result.success, result.message
     assert result.comp_residual <= 1e-9 and result.constraint_violation <= 1e-6
+
+
+def test_branch_nlps_start_where_they_are_put() -> None:
+    # Every branch NLP of the method starts next to its solution (a relaxed
+    # solution, an LPEC step). min sum (w_i + 1)^2 over w >= 0 with the pair
+    # 0 <= w1 ⟂ w2 >= 0 has its minimiser at the origin, all bounds active.
+    # Started there, IPOPT's defaults push the point 1e-2 into the interior
+    # and lower the barrier from 0.1 (6 iterations); from the near start it
+    # stays at the solution (3 iterations).
+    from fesd.mpcc import BranchNlp
+
+    n = 20
+    w = ca.SX.sym("w", n)
+    mpcc = _mpcc(
+        ca.sumsqr(w + 1),
+        w,
+        w[0:1],
+        w[1:2],
+        lbw=np.zeros(n),
+        ubw=np.full(n, np.inf),
+        w0=np.zeros(n),
+    )
+    origin = np.zeros(n)
+    _, _, cold_iterations = BranchNlp(mpcc).solve(origin, np.zeros(0), np.array([1.0]))
+    w_b, status, iterations = ActiveSetSolver(mpcc).branch.solve(
+        origin, np.zeros(0), np.array([1.0])
+    )
+    assert status == "Solve_Succeeded"
+    np.testing.assert_allclose(w_b, origin, atol=1e-10)
+    assert iterations <= 3 < cold_iterations

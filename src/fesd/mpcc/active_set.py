@@ -51,6 +51,17 @@ __all__ = ["ActiveSetOptions", "ActiveSetSolver", "classify_stationarity"]
 _IPOPT_OK = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 # Binaries of a feasibility LPEC at most (the pairs nearest to biactive).
 _MAX_BINARIES = 200
+# Every branch NLP here starts next to its solution (a relaxed solution, an
+# LPEC step): IPOPT's defaults (barrier 0.1, bound push 1e-2) would first move
+# it back to the centre; on degenerate branches (DSCOB) it then stalls there
+# with a violation above the tolerance, where from the near start it stays feasible.
+_NEAR_START = {
+    "mu_init": 1e-6,
+    "bound_push": 1e-8,
+    "bound_frac": 1e-8,
+    "slack_bound_push": 1e-8,
+    "slack_bound_frac": 1e-8,
+}
 
 
 @dataclass(frozen=True)
@@ -69,6 +80,12 @@ class ActiveSetOptions:
         (`HomotopyOptions.relaxation`) ends without a feasible complementary
         point; the elastic l-infinity mode recovers where the first NLP of
         plain Scholtes is infeasible.
+    retries_before_fallback : int
+        Retries (`HomotopyOptions.max_retries`, at most) of every homotopy
+        but the last one before Phase I moves on to the next relaxation. A
+        homotopy whose NLPs keep failing at one ``sigma`` (IPOPT at its
+        iteration limit again after each shorter step, DSCSP) rarely gets
+        past it, and each retry costs as much as a fallback's whole path.
     identify_below : float
         Phase I tries a branch NLP once the relaxed residual is below this
         (and again after each later NLP whose point names a branch not tried
@@ -85,9 +102,10 @@ class ActiveSetOptions:
         At most this many LPECs.
     step_max_iter : int
         IPOPT iterations at most of the branch NLP of an LPEC step (Phase
-        II). It starts from a point within the trust region of the current
-        one; a step whose BNLP needs more (a degenerate branch, where IPOPT
-        stalls until its own limit) is judged by the point it reached.
+        II), and of the tightened NLP that classifies the final point. It
+        starts from a point within the trust region of the current one; a
+        step whose BNLP needs more (a degenerate branch, where IPOPT stalls
+        until its own limit) is judged by the point it reached.
     descent_tol : float
         An LPEC value below ``-descent_tol * max(1, |f|)`` is a descent.
     constraint_tol : float
@@ -96,6 +114,7 @@ class ActiveSetOptions:
 
     start: str = "homotopy"
     fallback_relaxations: tuple[str, ...] = ("scholtes_linf",)
+    retries_before_fallback: int = 1
     identify_below: float = 1e-3
     biactive_tol: float = 1e-8
     lpec_rho: float = 1e-1
@@ -124,6 +143,7 @@ class ActiveSetOptions:
         ):
             check_positive(name, getattr(self, name), finite=False)
         check_int("max_lpec", self.max_lpec, 0)
+        check_int("retries_before_fallback", self.retries_before_fallback, 0)
         check_int("step_max_iter", self.step_max_iter, 1)
 
 
@@ -157,15 +177,30 @@ class ActiveSetSolver:
         self.options = options or ActiveSetOptions()
         self.homotopy_options = homotopy or HomotopyOptions()
         h = self.homotopy_options
-        self.homotopy = HomotopySolver(mpcc, h)
-        self._fallbacks = [
-            HomotopySolver(mpcc, replace(h, relaxation=r))
-            for r in self.options.fallback_relaxations
-            if r != h.relaxation
+        relaxations = [h.relaxation]
+        relaxations += [r for r in self.options.fallback_relaxations if r not in relaxations]
+        # Each homotopy but the last moves on after fewer retries.
+        retries = min(h.max_retries, self.options.retries_before_fallback)
+        self._homotopies = [
+            HomotopySolver(
+                mpcc,
+                replace(
+                    h,
+                    relaxation=r,
+                    max_retries=h.max_retries if k == len(relaxations) - 1 else retries,
+                ),
+            )
+            for k, r in enumerate(relaxations)
         ]
+        self.homotopy = self._homotopies[0]
         self.branch = BranchNlp(
             mpcc,
-            {"tol": min(h.nlp_tol, 1e-10), "max_iter": h.max_iter, "max_cpu_time": h.max_cpu_time},
+            {
+                "tol": min(h.nlp_tol, 1e-10),
+                "max_iter": h.max_iter,
+                "max_cpu_time": h.max_cpu_time,
+                **_NEAR_START,
+            },
         )
         w, p = mpcc.w, mpcc.p
         # First-order data of the LPEC, sparse where it matters.
@@ -358,7 +393,11 @@ class ActiveSetSolver:
         if not np.any(both):
             return "S", 0
         t0 = time.perf_counter()
-        _, status, iterations = self.branch.solve(w, p, mask, both=both, deadline=self._deadline_at)
+        # Only a classification: within the budget of a step's BNLP (the
+        # tightened NLP of a degenerate point can stall to IPOPT's own limit).
+        _, status, iterations = self.branch.solve(
+            w, p, mask, both=both, deadline=self._deadline_at, max_iter=self.options.step_max_iter
+        )
         stats["nlps"] += 1
         stats["iterations"] += iterations
         stats["time"] += time.perf_counter() - t0
@@ -410,7 +449,8 @@ class ActiveSetSolver:
         if opts.start == "homotopy" or not self._feasible(w, p):
             # The branch of the guess is infeasible (or no guess): relax, with
             # the fallback relaxations while no feasible point turns up.
-            for homotopy in [self.homotopy, *self._fallbacks]:
+            for k, homotopy in enumerate(self._homotopies):
+                last = k == len(self._homotopies) - 1
                 if phase1 is not None and time.perf_counter() - t_start > time_limit:
                     break
                 remaining = max(time_limit - (time.perf_counter() - t_start), 1e-3)
@@ -428,7 +468,11 @@ class ActiveSetSolver:
                     w_b, ok = self._bnlp(w, p, self.branch.branch_at(w, p), branch_stats)
                     if ok:
                         w = w_b
-                    else:
+                    elif last or run.comp_residual <= opts.identify_below:
+                        # The feasibility LPEC has up to _MAX_BINARIES binaries
+                        # (tens of seconds of MILP): worth it near a branch,
+                        # or as the last resort, not before a fallback from far
+                        # away (a relaxation that failed at sigma ~ 1e-2).
                         projected = self._projected_branch(w, p, branch_stats)
                         if projected is not None:
                             w = projected
