@@ -310,3 +310,56 @@ def test_branch_nlps_start_where_they_are_put() -> None:
     assert status == "Solve_Succeeded"
     np.testing.assert_allclose(w_b, origin, atol=1e-10)
     assert iterations <= 3 < cold_iterations
+
+
+def _failing_nlps() -> Mpcc:
+    # With IPOPT stopped after one iteration no relaxed NLP converges and no
+    # branch NLP meets the cubic w3^3 + w3 = 5 from w3 = 0.
+    w = ca.SX.sym("w", 3)
+    return _mpcc(
+        (w[0] - 1) ** 2 + (w[1] - 1) ** 2 + w[2] ** 2,
+        w,
+        w[0:1],
+        w[1:2],
+        g=w[2] ** 3 + w[2] - 5,
+        lbg=[0.0],
+        ubg=[0.0],
+        lbw=[0, 0, -np.inf],
+        ubw=[np.inf] * 3,
+        w0=[0.5, 0.2, 0.0],
+    )
+
+
+def test_phase_one_moves_to_the_fallback_after_one_retry() -> None:
+    # Every NLP fails, so each homotopy retries from w0 with sigma / kappa:
+    # Scholtes once (sigma 1, 10), then the last relaxation, scholtes_linf, as
+    # often as max_retries allows (sigma 1, 10, 100, 1000).
+    result = solve(_failing_nlps(), "active_set", max_iter=1)
+    sigmas = [s.sigma for s in result.nlp_stats]
+    np.testing.assert_allclose(sigmas, [1, 10, 1, 10, 100, 1000], rtol=1e-12)
+    assert all(not s.success for s in result.nlp_stats)
+    patient = solve(_failing_nlps(), "active_set", max_iter=1, retries_before_fallback=3)
+    assert len(patient.nlp_stats) == 8
+    with pytest.raises(ValueError, match="^retries_before_fallback:"):
+        ActiveSetOptions(retries_before_fallback=-1)
+
+
+def test_the_feasibility_lpec_waits_for_the_last_relaxation_far_from_a_branch() -> None:
+    # Scholtes fails at a residual far above identify_below: the expensive
+    # projection onto a branch is left to after the fallback relaxation.
+    from fesd.mpcc import HomotopyOptions
+
+    mpcc = _failing_nlps()
+    solver = ActiveSetSolver(mpcc, ActiveSetOptions(), HomotopyOptions(max_iter=1))
+    calls = []
+    projected = solver._projected_branch
+
+    def counted(w, p, stats):
+        calls.append(mpcc.complementarity_residual(w, p))
+        return projected(w, p, stats)
+
+    solver._projected_branch = counted
+    result = solver.solve()
+    assert not result.success
+    assert result.nlp_stats[0].comp_residual > 1e-3
+    assert len(calls) == 1

@@ -8,7 +8,10 @@ arXiv:2501.13835), in two phases:
   ``identify_below``, it solves the branch NLP (BNLP) of the point's active
   set (once per branch); the first feasible, exactly complementary BNLP
   point ends it, whether or not IPOPT converged there. If none succeeds,
-  the homotopy's own end point (or its BNLP) is taken.
+  the homotopy's own end point (or its BNLP) is taken; if that is not
+  feasible either, the fallback relaxations follow (after a single retry of
+  a failed NLP, not the homotopy's full ``max_retries``), and a feasibility
+  LPEC projects onto a branch only near one or after the last relaxation.
 * **Phase II** checks B-stationarity of that point by an LPEC: the MPCC
   linearised at the point, over a trust region ``||d||_inf <= rho``, with the
   complementarity of the biactive pairs (and the nearly biactive ones) as
