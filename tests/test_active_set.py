@@ -310,3 +310,86 @@ def test_a_feasible_branch_point_is_kept_when_ipopt_stops_at_its_iteration_limit
     result = solve(mpcc, "active_set", start="given", max_iter=1)
     assert result.success, result.message
     assert result.comp_residual <= 1e-9 and result.constraint_violation <= 1e-6
+
+
+def test_branch_nlps_start_where_they_are_put() -> None:
+    # Every branch NLP of the method starts next to its solution (a relaxed
+    # solution, an LPEC step). min sum (w_i + 1)^2 over w >= 0 with the pair
+    # 0 <= w1 ⟂ w2 >= 0 has its minimiser at the origin, all bounds active.
+    # Started there, IPOPT's defaults push the point 1e-2 into the interior
+    # and lower the barrier from 0.1 (6 iterations); from the near start it
+    # stays at the solution (3 iterations).
+    from fesd.mpcc import BranchNlp
+
+    n = 20
+    w = ca.SX.sym("w", n)
+    mpcc = _mpcc(
+        ca.sumsqr(w + 1),
+        w,
+        w[0:1],
+        w[1:2],
+        lbw=np.zeros(n),
+        ubw=np.full(n, np.inf),
+        w0=np.zeros(n),
+    )
+    origin = np.zeros(n)
+    _, _, cold_iterations = BranchNlp(mpcc).solve(origin, np.zeros(0), np.array([1.0]))
+    w_b, status, iterations = ActiveSetSolver(mpcc).branch.solve(
+        origin, np.zeros(0), np.array([1.0])
+    )
+    assert status == "Solve_Succeeded"
+    np.testing.assert_allclose(w_b, origin, atol=1e-10)
+    assert iterations <= 3 < cold_iterations
+
+
+def _failing_nlps() -> Mpcc:
+    # With IPOPT stopped after one iteration no relaxed NLP converges and no
+    # branch NLP meets the cubic w3^3 + w3 = 5 from w3 = 0.
+    w = ca.SX.sym("w", 3)
+    return _mpcc(
+        (w[0] - 1) ** 2 + (w[1] - 1) ** 2 + w[2] ** 2,
+        w,
+        w[0:1],
+        w[1:2],
+        g=w[2] ** 3 + w[2] - 5,
+        lbg=[0.0],
+        ubg=[0.0],
+        lbw=[0, 0, -np.inf],
+        ubw=[np.inf] * 3,
+        w0=[0.5, 0.2, 0.0],
+    )
+
+
+def test_phase_one_moves_to_the_fallback_after_one_retry() -> None:
+    # Every NLP fails, so each homotopy retries from w0 with sigma / kappa:
+    # Scholtes once (sigma 1, 10), then the last relaxation, scholtes_linf, as
+    # often as max_retries allows (sigma 1, 10, 100, 1000).
+    result = solve(_failing_nlps(), "active_set", max_iter=1)
+    sigmas = [s.sigma for s in result.nlp_stats]
+    np.testing.assert_allclose(sigmas, [1, 10, 1, 10, 100, 1000], rtol=1e-12)
+    assert all(not s.success for s in result.nlp_stats)
+    patient = solve(_failing_nlps(), "active_set", max_iter=1, retries_before_fallback=3)
+    assert len(patient.nlp_stats) == 8
+    with pytest.raises(ValueError, match="^retries_before_fallback:"):
+        ActiveSetOptions(retries_before_fallback=-1)
+
+
+def test_the_feasibility_lpec_waits_for_the_last_relaxation_far_from_a_branch() -> None:
+    # Scholtes fails at a residual far above identify_below: the expensive
+    # projection onto a branch is left to after the fallback relaxation.
+    from fesd.mpcc import HomotopyOptions
+
+    mpcc = _failing_nlps()
+    solver = ActiveSetSolver(mpcc, ActiveSetOptions(), HomotopyOptions(max_iter=1))
+    calls = []
+    projected = solver._projected_branch
+
+    def counted(w, p, stats):
+        calls.append(mpcc.complementarity_residual(w, p))
+        return projected(w, p, stats)
+
+    solver._projected_branch = counted
+    result = solver.solve()
+    assert not result.success
+    assert result.nlp_stats[0].comp_residual > 1e-3
+    assert len(calls) == 1
