@@ -194,11 +194,11 @@ def test_the_time_limit_holds_inside_a_long_nlp() -> None:
 
 
 def test_a_branch_dearer_than_its_relaxed_point_does_not_end_phase_one() -> None:
-    """CPWF_001_030 (STEP_7): at relaxed residual 1.4e-4 the point's branch NLP is
-    feasible but 2% dearer than the relaxed point (1295.7 against 1270.0), the
+    """DSCSP_001_020 (STEP_4): at relaxed residual 7.7e-4 the point's branch NLP is
+    feasible but 3% dearer than the relaxed point (70.24 against 68.11), the
     wrong branch. Accepting it (``branch_gap=inf``, the old rule) ends, after
-    Phase II, at 1270.19; going on with the homotopy reaches the objective of
-    plain Scholtes run to the end (1269.964), a different, independent method."""
+    Phase II, at 68.126; going on with the homotopy reaches the objective of
+    plain Scholtes run to the end (68.1147), a different, independent method."""
     import math
 
     from nosbench_data import MISSING, nosbench_problems
@@ -208,16 +208,16 @@ def test_a_branch_dearer_than_its_relaxed_point_does_not_end_phase_one() -> None
     problems = nosbench_problems()
     if not problems:
         pytest.skip(MISSING)
-    path = next(problems.glob("CPWF_001_030_002_2_RIIA_STEP_7_FIL_0.json*"), None)
+    path = next(problems.glob("DSCSP_001_020_003_1_RIIA_STEP_4_IEC_0.json*"), None)
     if path is None:
-        pytest.skip("CPWF_001_030_002_2_RIIA_STEP_7_FIL_0 is not in the dev subset")
+        pytest.skip("DSCSP_001_020_003_1_RIIA_STEP_4_IEC_0 is not in the dev subset")
     mpcc = load_nosbench(path)
     first = solve(mpcc, method="active_set", branch_gap=math.inf)
     default = solve(mpcc, method="active_set")
     scholtes = solve(mpcc, method="scholtes")
     for result in (first, default, scholtes):
         assert result.status == "solved", result.message
-    # Measured 1270.1939 against 1269.9640: far apart compared with the
+    # Measured 68.126268 against 68.114727: 1.7e-4 apart, more than the
     # relative 1e-4 by which NOSBENCH calls an objective worse.
     assert default.f < first.f - 1e-4 * abs(first.f)
     assert abs(default.f - scholtes.f) <= 1e-6 * abs(scholtes.f)

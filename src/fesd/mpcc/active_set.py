@@ -100,7 +100,7 @@ class ActiveSetOptions:
         the relaxed point's by at most ``branch_gap * max(1, |f|)``: the
         relaxation's objective approaches the MPCC's from below, so a branch
         much dearer than the relaxed point it came from is likely the wrong
-        one (on NOSBENCH dev, wrong branches were 0.06-3% dearer). Such a
+        one (on NOSBENCH dev, DSCSP_020 took a branch 3% dearer). Such a
         point is kept, the homotopy goes on, and Phase I returns the best
         point it found.
     biactive_tol : float
