@@ -193,12 +193,24 @@ def test_the_time_limit_holds_inside_a_long_nlp() -> None:
     assert elapsed < 30.0
 
 
-def test_a_branch_dearer_than_its_relaxed_point_does_not_end_phase_one() -> None:
-    """DSCSP_001_020 (STEP_4): at relaxed residual 7.7e-4 the point's branch NLP is
-    feasible but 3% dearer than the relaxed point (70.24 against 68.11), the
-    wrong branch. Accepting it (``branch_gap=inf``, the old rule) ends, after
-    Phase II, at 68.126; going on with the homotopy reaches the objective of
-    plain Scholtes run to the end (68.1147), a different, independent method."""
+@pytest.mark.parametrize(
+    "name",
+    [
+        # At relaxed residual 7.7e-4 the point's branch NLP is 3% dearer than
+        # the relaxed point (70.24 against 68.11); accepted, Phase II ends at
+        # 68.126 against plain Scholtes' 68.1147 (1.7e-4 apart).
+        "DSCSP_001_020_003_1_RIIA_STEP_4_IEC_0",
+        # An optimum near 0: the branch NLP at residual 6.4e-4 costs 6.7e-5
+        # against the relaxed 2.3e-6 (a gap a floor of 1 on the scale would
+        # let pass); plain Scholtes reaches 1.6e-5.
+        "SMLSM_001_001_032_2_GL_STEP_3_FIL_0",
+    ],
+)
+def test_a_branch_dearer_than_its_relaxed_point_does_not_end_phase_one(name: str) -> None:
+    """A wrong branch found early is kept but does not end Phase I: accepting it
+    (``branch_gap=inf``, the old rule) gives a worse objective than plain
+    Scholtes run to the end, a different, independent method; going on with
+    the homotopy gives Scholtes' objective."""
     import math
 
     from nosbench_data import MISSING, nosbench_problems
@@ -208,19 +220,18 @@ def test_a_branch_dearer_than_its_relaxed_point_does_not_end_phase_one() -> None
     problems = nosbench_problems()
     if not problems:
         pytest.skip(MISSING)
-    path = next(problems.glob("DSCSP_001_020_003_1_RIIA_STEP_4_IEC_0.json*"), None)
+    path = next(problems.glob(f"{name}.json*"), None)
     if path is None:
-        pytest.skip("DSCSP_001_020_003_1_RIIA_STEP_4_IEC_0 is not in the dev subset")
+        pytest.skip(f"{name} is not in the dev subset")
     mpcc = load_nosbench(path)
     first = solve(mpcc, method="active_set", branch_gap=math.inf)
     default = solve(mpcc, method="active_set")
     scholtes = solve(mpcc, method="scholtes")
     for result in (first, default, scholtes):
         assert result.status == "solved", result.message
-    # Measured 68.126268 against 68.114727: 1.7e-4 apart, more than the
-    # relative 1e-4 by which NOSBENCH calls an objective worse.
+    # Worse as NOSBENCH counts it (relative 1e-4); equal to Scholtes to 1e-6.
     assert default.f < first.f - 1e-4 * abs(first.f)
-    assert abs(default.f - scholtes.f) <= 1e-6 * abs(scholtes.f)
+    assert abs(default.f - scholtes.f) <= 1e-6 * abs(scholtes.f) + 1e-12
 
 
 def _offset_pair(offset: float) -> Mpcc:

@@ -54,6 +54,8 @@ __all__ = ["ActiveSetOptions", "ActiveSetSolver", "classify_stationarity"]
 _IPOPT_OK = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 # Binaries of a feasibility LPEC at most (the pairs nearest to biactive).
 _MAX_BINARIES = 200
+# Absolute part of the branch-gap test (objectives at round-off level of 0).
+_GAP_FLOOR = 1e-9
 # Every branch NLP here starts next to its solution (a relaxed solution, an
 # LPEC step): IPOPT's defaults (barrier 0.1, bound push 1e-2) would first move
 # it back to the centre; on degenerate branches (DSCOB) it then stalls there
@@ -97,7 +99,7 @@ class ActiveSetOptions:
         clear from a residual of 1e-4: its BNLP ends Phase I far earlier.
     branch_gap : float
         A Phase I branch NLP ends the homotopy only if its objective exceeds
-        the relaxed point's by at most ``branch_gap * max(1, |f|)``: the
+        the relaxed point's by at most ``branch_gap * |f| + 1e-9``: the
         relaxation's objective approaches the MPCC's from below, so a branch
         much dearer than the relaxed point it came from is likely the wrong
         one (on NOSBENCH dev, DSCSP_020 took a branch 3% dearer). Such a
@@ -454,7 +456,9 @@ class ActiveSetSolver:
             f_b = mpcc.objective_value(w_b, p)
             found.append((f_b, w_b))
             f_relaxed = mpcc.objective_value(w_k, p)
-            if f_b <= f_relaxed + opts.branch_gap * max(1.0, abs(f_relaxed)):
+            # Relative, as NOSBENCH judges objectives: a floor of 1 would let a
+            # branch 30 times dearer pass on a problem whose optimum is ~1e-5.
+            if f_b <= f_relaxed + opts.branch_gap * abs(f_relaxed) + _GAP_FLOOR:
                 return w_b
             return None  # likely the wrong branch: relax further, keep the point
 
