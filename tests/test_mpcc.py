@@ -34,6 +34,8 @@ def test_homotopy_reaches_a_minimiser_and_records_statistics() -> None:
     sigmas = [s.sigma for s in result.nlp_stats]
     assert sigmas[0] == 1.0 and all(b < a for a, b in zip(sigmas, sigmas[1:], strict=False))
     assert all(s.success and s.iterations >= 0 for s in result.nlp_stats)
+    # Function time is measured (CasADi's timers) and is a part of the NLP's time.
+    assert all(0.0 < s.function_time <= s.cpu_time for s in result.nlp_stats)
     # Early exit: it stops at the first NLP that meets the tolerance.
     assert result.nlp_stats[-1].comp_residual <= 1e-9
     assert all(s.comp_residual > 1e-9 for s in result.nlp_stats[:-1])

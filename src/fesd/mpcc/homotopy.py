@@ -110,7 +110,12 @@ class HomotopyOptions:
 
 @dataclass(frozen=True)
 class NlpSolveStats:
-    """One NLP of the homotopy."""
+    """One NLP of the homotopy.
+
+    ``cpu_time`` is IPOPT's wall time of the solve (seconds), ``function_time``
+    the part of it spent evaluating the NLP's functions and derivatives (the
+    rest is IPOPT's own work, mostly its linear systems); NaN where not measured.
+    """
 
     sigma: float
     comp_residual: float
@@ -118,6 +123,7 @@ class NlpSolveStats:
     cpu_time: float
     status: str
     success: bool
+    function_time: float = math.nan
 
 
 @dataclass(frozen=True)
@@ -170,6 +176,18 @@ class MpccResult(Outcome):
     @property
     def iterations(self) -> int:
         return sum(s.iterations for s in self.nlp_stats)
+
+
+#: CasADi's timers of the NLP functions IPOPT calls (``record_time``).
+_FUNCTION_TIMERS = ("nlp_f", "nlp_g", "nlp_grad", "nlp_grad_f", "nlp_jac_g", "nlp_hess_l")
+
+
+def _function_time(stats: Mapping[str, object]) -> float:
+    """Seconds in function and derivative evaluations of one solve."""
+    times = [
+        float(stats[f"t_wall_{name}"]) for name in _FUNCTION_TIMERS if f"t_wall_{name}" in stats
+    ]
+    return float(sum(times)) if times else math.nan
 
 
 class HomotopySolver:
@@ -303,6 +321,7 @@ class HomotopySolver:
                     cpu_time=float(st.get("t_wall_total", math.nan)),
                     status=ipopt_status,
                     success=ok,
+                    function_time=_function_time(st),
                 )
             )
             if opts.verbose:
