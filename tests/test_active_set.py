@@ -393,3 +393,102 @@ def test_the_feasibility_lpec_waits_for_the_last_relaxation_far_from_a_branch() 
     assert not result.success
     assert result.nlp_stats[0].comp_residual > 1e-3
     assert len(calls) == 1
+
+
+def _branch_behind_a_constraint() -> Mpcc:
+    # min (a - 1)^2 + b^2 s.t. 0 <= a ⟂ b >= 0, b >= 0.05 (a constraint, not a
+    # bound: no side floor sees it). Minimiser (0, 0.05), f = 1.0025. A loose
+    # relaxation has a ~ 1 > b: its branch b = 0 is infeasible.
+    w = ca.SX.sym("w", 2)
+    return _mpcc(
+        (w[0] - 1) ** 2 + w[1] ** 2,
+        w,
+        w[0:1],
+        w[1:2],
+        g=w[1:2],
+        lbg=[0.05],
+        ubg=[np.inf],
+        lbw=[0, 0],
+        ubw=[np.inf, np.inf],
+        w0=[0.5, 0.5],
+    )
+
+
+def test_a_homotopy_that_gave_up_is_continued_from_its_last_solved_nlp() -> None:
+    # The first homotopy is made to give up after two solved NLPs (sigma 1,
+    # 0.1: as if the next one and its retry had failed), at a point whose
+    # branch NLP is infeasible. Phase I continues it from the sigma = 0.1 NLP
+    # with resume_kappa, not the fallback relaxation from w0.
+    from dataclasses import replace
+
+    from fesd.mpcc import HomotopyOptions, HomotopySolver
+    from fesd.status import Status
+
+    mpcc = _branch_behind_a_constraint()
+    gave_up = HomotopySolver(mpcc, HomotopyOptions(max_homotopy_iter=2)).solve()
+    gave_up = replace(gave_up, status=Status.FAILED)
+    assert gave_up.last_solved.sigma == pytest.approx(0.1)
+    probe = ActiveSetSolver(mpcc)
+    mask = probe.branch.branch_at(gave_up.w, mpcc.p0)
+    assert mask.tolist() == [0.0]  # b = 0
+    assert not probe._feasible(probe.branch.solve(gave_up.w, mpcc.p0, mask)[0], mpcc.p0)
+
+    def solver_with_calls(**options):
+        solver = ActiveSetSolver(mpcc, ActiveSetOptions(**options))
+        calls = []
+        for k, homotopy in enumerate(solver._homotopies):
+            real = homotopy.solve
+
+            def spy(*args, _k=k, _real=real, **kwargs):
+                calls.append((_k, kwargs.get("resume"), kwargs.get("kappa")))
+                if len(calls) == 1:
+                    return gave_up
+                return _real(*args, **kwargs)
+
+            homotopy.solve = spy
+        return solver, calls
+
+    solver, calls = solver_with_calls()
+    result = solver.solve()
+    assert result.success, result.message
+    assert result.f == pytest.approx(1.0025, abs=1e-9)
+    np.testing.assert_allclose(result.w, [0, 0.05], atol=1e-9)
+    assert calls[1] == (0, gave_up.last_solved, 0.5)
+    assert len(calls) == 2  # no fallback needed
+    sigmas = [s.sigma for s in result.nlp_stats[gave_up.n_nlp :]]
+    np.testing.assert_allclose(sigmas[:3], [0.05, 0.025, 0.0125], rtol=1e-12)
+    # Without it, the fallback relaxation starts from w0.
+    solver, calls = solver_with_calls(resume_kappa=None)
+    assert solver.solve().success
+    assert calls[1] == (1, None, None)
+    for bad in (0.0, 1.0, True, "half"):
+        with pytest.raises(ValueError, match="^resume_kappa:"):
+            ActiveSetOptions(resume_kappa=bad)
+
+
+def test_tfpob_step_3_is_solved_by_continuing_the_homotopy_that_gave_up() -> None:
+    """TFPOB STEP_3: Scholtes' NLP at sigma 1e-2 is locally infeasible and its
+    retry (sigma 3.2e-2, fresh multipliers) hits IPOPT's iteration limit; the
+    fallback from w0 did not find a feasible point within 60 s. Continued
+    from the sigma = 0.1 NLP with its multipliers (sigma halved per step), the
+    homotopy gets past 1e-2 and a branch NLP ends Phase I (measured 45 s)."""
+    from nosbench_data import MISSING, nosbench_problems
+
+    from fesd.mpcc import load_nosbench
+
+    problems = nosbench_problems()
+    if not problems:
+        pytest.skip(MISSING)
+    name = "TFPOB_001_001_005_2_RIIA_STEP_3_IEC_0"
+    path = next(problems.glob(f"{name}.json*"), None)
+    if path is None:
+        pytest.skip(f"{name} is not in the dev subset")
+    mpcc = load_nosbench(path)
+    result = solve(mpcc, method="active_set", time_limit=60.0, max_cpu_time=60.0)
+    assert result.status == "solved", result.message
+    assert mpcc.constraint_violation(result.w, mpcc.p0) <= 1e-6
+    assert mpcc.complementarity_residual(result.w, mpcc.p0) <= 1e-9
+    sigmas = [s.sigma for s in result.nlp_stats]
+    # Scholtes 1, 0.1, 0.01 (failed), 0.0316 (failed), then 0.05, 0.025, ...
+    assert not result.nlp_stats[2].success and not result.nlp_stats[3].success
+    np.testing.assert_allclose(sigmas[4:6], [0.05, 0.025], rtol=1e-12)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 import casadi as ca
@@ -231,3 +232,31 @@ def test_finished_is_a_typed_outcome() -> None:
     declined = solver.solve(finisher=lambda w, _r: None, finish_below=np.inf)
     assert not declined.finished and declined.success
     assert not solver.solve().finished
+
+
+def test_a_resumed_homotopy_continues_its_last_solved_nlp_warm() -> None:
+    # The same warm start (point, multipliers, sigma) as inside one run gives
+    # the same NLPs: resuming after three NLPs reproduces the rest of the
+    # full run exactly (a cold start, mu_init 0.1, would take other iterations).
+    options = HomotopyOptions(kappa=0.5)
+    full = HomotopySolver(corner_mpcc(), options).solve()
+    solver = HomotopySolver(corner_mpcc(), replace(options, max_homotopy_iter=3))
+    first = solver.solve()
+    state = first.last_solved
+    assert state is not None and state.sigma == 0.25
+    np.testing.assert_array_equal(state.w, first.w)
+    # (The resumed run has max_homotopy_iter NLPs of its own: compare those of both.)
+    resumed = HomotopySolver(corner_mpcc(), options).solve(resume=state)
+    rest = full.nlp_stats[3:]
+    assert [(s.sigma, s.iterations) for s in resumed.nlp_stats[: len(rest)]] == [
+        (s.sigma, s.iterations) for s in rest
+    ]
+    again = HomotopySolver(corner_mpcc(), replace(options, max_homotopy_iter=len(rest)))
+    np.testing.assert_array_equal(again.solve(resume=state).w, full.w)
+    # Another factor from the resumed point on.
+    faster = HomotopySolver(corner_mpcc(), options).solve(resume=state, kappa=0.1)
+    np.testing.assert_allclose([s.sigma for s in faster.nlp_stats[:2]], [0.025, 0.0025])
+    with pytest.raises(ValueError, match="^kappa:"):
+        solver.solve(resume=state, kappa=1.0)
+    # A homotopy whose every NLP failed has nothing to resume from.
+    assert HomotopySolver(corner_mpcc(), HomotopyOptions(max_iter=1)).solve().last_solved is None

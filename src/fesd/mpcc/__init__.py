@@ -4,6 +4,7 @@ from fesd.mpcc.active_set import ActiveSetOptions, ActiveSetSolver, classify_sta
 from fesd.mpcc.homotopy import (
     HomotopyOptions,
     HomotopySolver,
+    HomotopyState,
     MpccResult,
     NlpSolveStats,
     PhaseStats,
@@ -39,6 +40,7 @@ __all__ = [
     "BranchSolution",
     "HomotopyOptions",
     "HomotopySolver",
+    "HomotopyState",
     "Mpcc",
     "MpccResult",
     "NlpSolveStats",

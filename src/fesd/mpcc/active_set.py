@@ -9,9 +9,11 @@ arXiv:2501.13835), in two phases:
   set (once per branch); the first feasible, exactly complementary BNLP
   point ends it, whether or not IPOPT converged there. If none succeeds,
   the homotopy's own end point (or its BNLP) is taken; if that is not
-  feasible either, the fallback relaxations follow (after a single retry of
-  a failed NLP, not the homotopy's full ``max_retries``), and a feasibility
-  LPEC projects onto a branch only near one or after the last relaxation.
+  feasible either, a homotopy that gave up (an NLP failed after a single
+  retry, not the homotopy's full ``max_retries``) is continued from its last
+  solved NLP with its multipliers in shorter steps, then the fallback
+  relaxations follow, and a feasibility LPEC projects onto a branch only
+  near one or after the last relaxation.
 * **Phase II** checks B-stationarity of that point by an LPEC: the MPCC
   linearised at the point, over a trust region ``||d||_inf <= rho``, with the
   complementarity of the biactive pairs (and the nearly biactive ones) as
@@ -89,6 +91,13 @@ class ActiveSetOptions:
         homotopy whose NLPs keep failing at one ``sigma`` (IPOPT at its
         iteration limit again after each shorter step, DSCSP) rarely gets
         past it, and each retry costs as much as a fallback's whole path.
+    resume_kappa : float or None
+        A homotopy that gives up (an NLP failed again after its retries)
+        without a feasible point is continued once from its last solved NLP,
+        primal and dual, with ``sigma`` reduced by this factor per step,
+        before the next relaxation starts from ``w0``. The retries start
+        that point with fresh multipliers, from which IPOPT may fail where
+        it succeeds warm (TFPOB STEP_3 at ``sigma = 1e-2``). ``None``: never.
     identify_below : float
         Phase I tries a branch NLP once the relaxed residual is below this
         (and again after each later NLP whose point names a branch not tried
@@ -126,6 +135,7 @@ class ActiveSetOptions:
     start: str = "homotopy"
     fallback_relaxations: tuple[str, ...] = ("scholtes_linf",)
     retries_before_fallback: int = 1
+    resume_kappa: float | None = 0.5
     identify_below: float = 1e-3
     branch_gap: float = 1e-4
     biactive_tol: float = 1e-8
@@ -145,6 +155,11 @@ class ActiveSetOptions:
                 f"fallback_relaxations: expected a tuple of names from {list(RELAXATIONS)}, "
                 f"got {fallbacks!r}"
             )
+        kappa = self.resume_kappa
+        if kappa is not None and (
+            isinstance(kappa, bool) or not isinstance(kappa, (int, float)) or not 0 < kappa < 1
+        ):
+            raise ValueError(f"resume_kappa: expected None or a value in (0, 1), got {kappa!r}")
         for name in (
             "identify_below",
             "branch_gap",
@@ -458,6 +473,32 @@ class ActiveSetSolver:
                 return w_b
             return None  # likely the wrong branch: relax further, keep the point
 
+        def conclude(run: MpccResult, last: bool) -> np.ndarray:
+            """Phase I's point after a homotopy ``run`` (``last``: no relaxation follows)."""
+            w = run.w
+            if run.finished:
+                return w
+            # The homotopy's end, or its branch (also after a failed
+            # homotopy), against the dear branches found on the way.
+            end = w if self._feasible(w, p) else None
+            mask = self.branch.branch_at(w, p)
+            if end is None and mask.tobytes() not in tried:
+                w_b, ok = self._bnlp(w, p, mask, branch_stats)
+                end = w_b if ok else None
+            if end is not None:
+                found.append((mpcc.objective_value(end, p), end))
+            if found:
+                return min(found, key=lambda c: c[0])[1]
+            if last or run.comp_residual <= opts.identify_below:
+                # The feasibility LPEC has up to _MAX_BINARIES binaries (tens
+                # of seconds of MILP): worth it near a branch, or as the last
+                # resort, not before a fallback from far away (a relaxation
+                # that failed at sigma ~ 1e-2).
+                projected = self._projected_branch(w, p, branch_stats)
+                if projected is not None:
+                    return projected
+            return w
+
         w_start = np.array(mpcc.w0 if w0 is None else w0, dtype=float)
         phase1 = None
         w = w_start
@@ -480,27 +521,27 @@ class ActiveSetSolver:
                     time_limit=remaining,
                 )
                 phase1 = run if phase1 is None else _merged(phase1, run)
-                w = run.w
-                if not run.finished:
-                    # The homotopy's end, or its branch (also after a failed
-                    # homotopy), against the dear branches found on the way.
-                    end = w if self._feasible(w, p) else None
-                    mask = self.branch.branch_at(w, p)
-                    if end is None and mask.tobytes() not in tried:
-                        w_b, ok = self._bnlp(w, p, mask, branch_stats)
-                        end = w_b if ok else None
-                    if end is not None:
-                        found.append((mpcc.objective_value(end, p), end))
-                    if found:
-                        w = min(found, key=lambda c: c[0])[1]
-                    elif last or run.comp_residual <= opts.identify_below:
-                        # The feasibility LPEC has up to _MAX_BINARIES binaries
-                        # (tens of seconds of MILP): worth it near a branch,
-                        # or as the last resort, not before a fallback from far
-                        # away (a relaxation that failed at sigma ~ 1e-2).
-                        projected = self._projected_branch(w, p, branch_stats)
-                        if projected is not None:
-                            w = projected
+                w = conclude(run, last)
+                resume = opts.resume_kappa is not None and run.status is Status.FAILED
+                if resume and run.last_solved is not None and not self._feasible(w, p):
+                    # The homotopy gave up (an NLP failed after its retries)
+                    # and nothing feasible came of it: continue it from its
+                    # last solved NLP, primal and dual, in shorter steps.
+                    # Its retries went back to that point with fresh
+                    # multipliers; on TFPOB (STEP_3) only the warm ones get
+                    # past sigma 1e-2, before another relaxation from w0.
+                    remaining = time_limit - (time.perf_counter() - t_start)
+                    if remaining > 0:
+                        run = homotopy.solve(
+                            p=p,
+                            resume=run.last_solved,
+                            kappa=opts.resume_kappa,
+                            finisher=identify,
+                            finish_below=opts.identify_below,
+                            time_limit=remaining,
+                        )
+                        phase1 = _merged(phase1, run)
+                        w = conclude(run, last)
                 if self._feasible(w, p):
                     break
         mask = branch_of(mpcc, w, p)

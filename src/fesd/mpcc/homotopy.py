@@ -23,7 +23,14 @@ from fesd.mpcc.problem import Mpcc
 from fesd.mpcc.relaxations import RELAXATIONS, relax
 from fesd.status import Outcome, Status
 
-__all__ = ["HomotopyOptions", "HomotopySolver", "MpccResult", "NlpSolveStats", "PhaseStats"]
+__all__ = [
+    "HomotopyOptions",
+    "HomotopySolver",
+    "HomotopyState",
+    "MpccResult",
+    "NlpSolveStats",
+    "PhaseStats",
+]
 
 _IPOPT_SUCCESS = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 
@@ -121,6 +128,22 @@ class NlpSolveStats:
 
 
 @dataclass(frozen=True)
+class HomotopyState:
+    """The last solved NLP of a homotopy: enough to continue it (`HomotopySolver.solve`).
+
+    ``w`` and ``extra`` (the relaxation's own variables, such as the elastic
+    slack) are its solution, ``lam_x`` (of ``w`` and ``extra``) and ``lam_g``
+    its multipliers, ``sigma`` its relaxation parameter.
+    """
+
+    w: np.ndarray
+    extra: np.ndarray
+    lam_x: np.ndarray
+    lam_g: np.ndarray
+    sigma: float
+
+
+@dataclass(frozen=True)
 class PhaseStats:
     """Work of one phase of an MPCC method (``"homotopy"``, ``"branch"``, ``"lpec"``)."""
 
@@ -145,7 +168,8 @@ class MpccResult(Outcome):
     ``stationarity`` is ``"S"``, ``"B"``, ``"M"``, ``"C"``, ``"W"`` or
     ``"unknown"``, ``n_biactive`` the number of pairs with both sides zero,
     ``phases`` the work per phase. ``finished``: the homotopy's finisher
-    (a branch solve) gave ``w``.
+    (a branch solve) gave ``w``. ``last_solved``: the homotopy's last solved
+    NLP (``None`` if none was solved, or not from a homotopy).
     """
 
     w: np.ndarray
@@ -162,6 +186,7 @@ class MpccResult(Outcome):
     n_biactive: int = 0
     phases: tuple[PhaseStats, ...] = ()
     finished: bool = False
+    last_solved: HomotopyState | None = None
 
     @property
     def n_nlp(self) -> int:
@@ -234,6 +259,8 @@ class HomotopySolver:
         lbw: np.ndarray | None = None,
         ubw: np.ndarray | None = None,
         sigma_0: float | None = None,
+        resume: HomotopyState | None = None,
+        kappa: float | None = None,
         finisher: Callable[[np.ndarray, float], np.ndarray | None] | None = None,
         finish_below: float = 0.0,
         time_limit: float | None = None,
@@ -245,6 +272,11 @@ class HomotopySolver:
         warm-start solver is used from the first NLP on); ``lbw, ubw``
         override the variable bounds; ``sigma_0`` the first relaxation;
         ``time_limit`` (seconds) the options' one, if shorter.
+        ``resume`` continues a homotopy from its last solved NLP (a
+        `MpccResult.last_solved`), primal and dual, with the next ``sigma``
+        its ``sigma`` times ``kappa`` (default the options' ``kappa``, which
+        also reduces ``sigma`` from then on); ``w0, lam_x0, lam_g0,
+        sigma_0`` are then ignored.
         ``finisher(w, residual)``, called after every NLP whose residual is
         below ``finish_below``, may return an exactly complementary point
         (e.g. from a branch solve) that ends the homotopy early.
@@ -262,13 +294,25 @@ class HomotopySolver:
         lam_g = np.zeros(self._n_g) if lam_g0 is None else np.array(lam_g0, dtype=float)
         warm = lam_x0 is not None and lam_g0 is not None
         sigma = opts.sigma_0 if sigma_0 is None else float(sigma_0)
+        residual = math.inf
+        kappa = opts.kappa if kappa is None else float(kappa)
+        if not 0 < kappa < 1:
+            raise ValueError(f"kappa: expected a value in (0, 1), got {kappa!r}")
+        last_ok_sigma, last_solved = None, resume
+        if resume is not None:
+            # As after a solved NLP of this run: warm, and a failure retries from it.
+            w, extra = np.array(resume.w, dtype=float), np.array(resume.extra, dtype=float)
+            lam_x = np.array(resume.lam_x, dtype=float)
+            lam_g = np.array(resume.lam_g, dtype=float)
+            warm, last_ok_sigma = True, resume.sigma
+            sigma = resume.sigma * kappa
+            residual = mpcc.complementarity_residual(w, p_val)
 
         t_start = time.perf_counter()
         stats: list[NlpSolveStats] = []
         status, message, f_val = Status.NOT_CONVERGED, "", math.nan
         finished_by_finisher = False
-        residual = math.inf
-        kappa, retries, last_ok_sigma = opts.kappa, 0, None
+        retries = 0
         if opts.verbose:
             self._print_header()
         limit = opts.time_limit if time_limit is None else min(opts.time_limit, time_limit)
@@ -345,10 +389,11 @@ class HomotopySolver:
             extra = x_new[mpcc.n_w :]
             last_ok_sigma = sigma
             f_val = float(sol["f"])
+            lam_x_new = np.asarray(sol["lam_x"], dtype=float).ravel()
+            lam_g_new = np.asarray(sol["lam_g"], dtype=float).ravel()
+            last_solved = HomotopyState(w.copy(), extra.copy(), lam_x_new, lam_g_new, sigma)
             if opts.warm_start_duals:
-                lam_x = np.asarray(sol["lam_x"], dtype=float).ravel()
-                lam_g = np.asarray(sol["lam_g"], dtype=float).ravel()
-                warm = True
+                lam_x, lam_g, warm = lam_x_new, lam_g_new, True
             if residual <= opts.comp_tol:
                 status = Status.SOLVED
                 message = f"complementarity residual {residual:.2e} <= {opts.comp_tol:.1e}"
@@ -383,6 +428,7 @@ class HomotopySolver:
             nlp_stats=tuple(stats),
             cpu_time=time.perf_counter() - t_start,
             finished=finished_by_finisher,
+            last_solved=last_solved,
         )
 
     def _print_header(self) -> None:
