@@ -418,7 +418,7 @@ def test_a_homotopy_that_gave_up_is_continued_from_its_last_solved_nlp() -> None
     # The first homotopy is made to give up after two solved NLPs (sigma 1,
     # 0.1: as if the next one and its retry had failed), at a point whose
     # branch NLP is infeasible. Phase I continues it from the sigma = 0.1 NLP
-    # with resume_kappa, not the fallback relaxation from w0.
+    # with resume_kappa and no retries, not the fallback relaxation from w0.
     from dataclasses import replace
 
     from fesd.mpcc import HomotopyOptions, HomotopySolver
@@ -440,7 +440,9 @@ def test_a_homotopy_that_gave_up_is_continued_from_its_last_solved_nlp() -> None
             real = homotopy.solve
 
             def spy(*args, _k=k, _real=real, **kwargs):
-                calls.append((_k, kwargs.get("resume"), kwargs.get("kappa")))
+                calls.append(
+                    (_k, kwargs.get("resume"), kwargs.get("kappa"), kwargs.get("max_retries"))
+                )
                 if len(calls) == 1:
                     return gave_up
                 return _real(*args, **kwargs)
@@ -453,14 +455,14 @@ def test_a_homotopy_that_gave_up_is_continued_from_its_last_solved_nlp() -> None
     assert result.success, result.message
     assert result.f == pytest.approx(1.0025, abs=1e-9)
     np.testing.assert_allclose(result.w, [0, 0.05], atol=1e-9)
-    assert calls[1] == (0, gave_up.last_solved, 0.5)
+    assert calls[1] == (0, gave_up.last_solved, 0.5, 0)
     assert len(calls) == 2  # no fallback needed
     sigmas = [s.sigma for s in result.nlp_stats[gave_up.n_nlp :]]
     np.testing.assert_allclose(sigmas[:3], [0.05, 0.025, 0.0125], rtol=1e-12)
     # Without it, the fallback relaxation starts from w0.
     solver, calls = solver_with_calls(resume_kappa=None)
     assert solver.solve().success
-    assert calls[1] == (1, None, None)
+    assert calls[1] == (1, None, None, None)
     for bad in (0.0, 1.0, True, "half"):
         with pytest.raises(ValueError, match="^resume_kappa:"):
             ActiveSetOptions(resume_kappa=bad)

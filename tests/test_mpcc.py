@@ -258,5 +258,10 @@ def test_a_resumed_homotopy_continues_its_last_solved_nlp_warm() -> None:
     np.testing.assert_allclose([s.sigma for s in faster.nlp_stats[:2]], [0.025, 0.0025])
     with pytest.raises(ValueError, match="^kappa:"):
         solver.solve(resume=state, kappa=1.0)
-    # A homotopy whose every NLP failed has nothing to resume from.
-    assert HomotopySolver(corner_mpcc(), HomotopyOptions(max_iter=1)).solve().last_solved is None
+    with pytest.raises(ValueError, match="^max_retries:"):
+        solver.solve(resume=state, max_retries=-1)
+    # A homotopy whose every NLP failed has nothing to resume from; it retried
+    # from w0 max_retries times, or as often as the call says.
+    failing = HomotopySolver(corner_mpcc(), HomotopyOptions(max_iter=1))
+    assert failing.solve().last_solved is None
+    assert (failing.solve().n_nlp, failing.solve(max_retries=0).n_nlp) == (4, 1)

@@ -94,8 +94,8 @@ class ActiveSetOptions:
     resume_kappa : float or None
         A homotopy that gives up (an NLP failed again after its retries)
         without a feasible point is continued once from its last solved NLP,
-        primal and dual, with ``sigma`` reduced by this factor per step,
-        before the next relaxation starts from ``w0``. The retries start
+        primal and dual, with ``sigma`` reduced by this factor per step and
+        no retry, before the next relaxation starts from ``w0``. The retries start
         that point with fresh multipliers, from which IPOPT may fail where
         it succeeds warm (TFPOB STEP_3 at ``sigma = 1e-2``). ``None``: never.
     identify_below : float
@@ -530,12 +530,15 @@ class ActiveSetSolver:
                     # Its retries went back to that point with fresh
                     # multipliers; on TFPOB (STEP_3) only the warm ones get
                     # past sigma 1e-2, before another relaxation from w0.
+                    # No retries: where the first warm step fails too
+                    # (DSCSP_023), a cold retry of it is the costly NLP again.
                     remaining = time_limit - (time.perf_counter() - t_start)
                     if remaining > 0:
                         run = homotopy.solve(
                             p=p,
                             resume=run.last_solved,
                             kappa=opts.resume_kappa,
+                            max_retries=0,
                             finisher=identify,
                             finish_below=opts.identify_below,
                             time_limit=remaining,

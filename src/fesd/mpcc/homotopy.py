@@ -261,6 +261,7 @@ class HomotopySolver:
         sigma_0: float | None = None,
         resume: HomotopyState | None = None,
         kappa: float | None = None,
+        max_retries: int | None = None,
         finisher: Callable[[np.ndarray, float], np.ndarray | None] | None = None,
         finish_below: float = 0.0,
         time_limit: float | None = None,
@@ -276,7 +277,7 @@ class HomotopySolver:
         `MpccResult.last_solved`), primal and dual, with the next ``sigma``
         its ``sigma`` times ``kappa`` (default the options' ``kappa``, which
         also reduces ``sigma`` from then on); ``w0, lam_x0, lam_g0,
-        sigma_0`` are then ignored.
+        sigma_0`` are then ignored. ``max_retries`` overrides the options'.
         ``finisher(w, residual)``, called after every NLP whose residual is
         below ``finish_below``, may return an exactly complementary point
         (e.g. from a branch solve) that ends the homotopy early.
@@ -313,6 +314,8 @@ class HomotopySolver:
         status, message, f_val = Status.NOT_CONVERGED, "", math.nan
         finished_by_finisher = False
         retries = 0
+        max_retries = opts.max_retries if max_retries is None else max_retries
+        check_int("max_retries", max_retries, 0)
         if opts.verbose:
             self._print_header()
         limit = opts.time_limit if time_limit is None else min(opts.time_limit, time_limit)
@@ -362,11 +365,7 @@ class HomotopySolver:
                     )
                 else:
                     message = f"IPOPT returned {ipopt_status} at sigma = {sigma:.3g}"
-                if (
-                    status is Status.FAILED
-                    and last_ok_sigma is not None
-                    and retries < opts.max_retries
-                ):
+                if status is Status.FAILED and last_ok_sigma is not None and retries < max_retries:
                     # Too long a step in sigma: go back and take a shorter one,
                     # from the last solution but with fresh multipliers.
                     retries += 1
@@ -374,7 +373,7 @@ class HomotopySolver:
                     sigma = last_ok_sigma * kappa
                     lam_x, lam_g, warm = np.zeros_like(lam_x), np.zeros_like(lam_g), False
                     continue
-                if status is Status.FAILED and last_ok_sigma is None and retries < opts.max_retries:
+                if status is Status.FAILED and last_ok_sigma is None and retries < max_retries:
                     # The first NLP failed (IPOPT ran out of iterations or found
                     # the relaxation locally infeasible from w0): relax more. The
                     # start w is still w0; the multipliers start afresh.
