@@ -534,9 +534,10 @@ class ActiveSetSolver:
                     # (DSCSP_023), a cold retry of it is the costly NLP again.
                     remaining = time_limit - (time.perf_counter() - t_start)
                     if remaining > 0:
+                        state = run.last_solved
                         run = homotopy.solve(
                             p=p,
-                            resume=run.last_solved,
+                            resume=state,
                             kappa=opts.resume_kappa,
                             max_retries=0,
                             finisher=identify,
@@ -544,7 +545,9 @@ class ActiveSetSolver:
                             time_limit=remaining,
                         )
                         phase1 = _merged(phase1, run)
-                        w = conclude(run, last)
+                        if run.finished or run.last_solved is not state:
+                            # (No NLP solved: its end is the point just concluded.)
+                            w = conclude(run, last)
                 if self._feasible(w, p):
                     break
         mask = branch_of(mpcc, w, p)
