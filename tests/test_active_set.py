@@ -484,7 +484,7 @@ def test_tfpob_step_3_is_solved_by_continuing_the_homotopy_that_gave_up() -> Non
     retry (sigma 3.2e-2, fresh multipliers) hits IPOPT's iteration limit; the
     fallback from w0 did not find a feasible point within 60 s. Continued
     from the sigma = 0.1 NLP with its multipliers (sigma halved per step), the
-    homotopy gets past 1e-2 and a branch NLP ends Phase I (measured 45 s)."""
+    homotopy gets past 1e-2 and a branch NLP ends Phase I (measured 45-53 s)."""
     from nosbench_data import MISSING, nosbench_problems
 
     from fesd.mpcc import load_nosbench
@@ -501,7 +501,13 @@ def test_tfpob_step_3_is_solved_by_continuing_the_homotopy_that_gave_up() -> Non
     assert result.status == "solved", result.message
     assert mpcc.constraint_violation(result.w, mpcc.p0) <= 1e-6
     assert mpcc.complementarity_residual(result.w, mpcc.p0) <= 1e-9
-    sigmas = [s.sigma for s in result.nlp_stats]
-    # Scholtes 1, 0.1, 0.01 (failed), 0.0316 (failed), then 0.05, 0.025, ...
-    assert not result.nlp_stats[2].success and not result.nlp_stats[3].success
-    np.testing.assert_allclose(sigmas[4:6], [0.05, 0.025], rtol=1e-12)
+    stats = result.nlp_stats
+    sigmas = np.array([s.sigma for s in stats])
+    # Scholtes fails at sigma 1e-2 (iteration limit); the homotopy that gave up
+    # is continued from its last solved NLP with sigma halved per step (which
+    # retry of 1e-2 succeeds first differs between runs: measured 0.05 or 0.0158).
+    last_failure = max(i for i, s in enumerate(stats) if not s.success)
+    assert abs(stats[last_failure].sigma - 1e-2) <= 1e-12
+    continued = sigmas[last_failure + 1 :]
+    assert continued.size >= 2
+    np.testing.assert_allclose(continued[1:] / continued[:-1], 0.5, rtol=1e-12)
