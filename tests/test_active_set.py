@@ -497,7 +497,9 @@ def test_tfpob_step_3_is_solved_by_continuing_the_homotopy_that_gave_up() -> Non
     if path is None:
         pytest.skip(f"{name} is not in the dev subset")
     mpcc = load_nosbench(path)
-    result = solve(mpcc, method="active_set", time_limit=60.0, max_cpu_time=60.0)
+    # NOSBENCH's 60 s is the benchmark's business (measured 45-53 s); here a
+    # slower or busier machine must not turn the route into a time-out.
+    result = solve(mpcc, method="active_set", time_limit=180.0, max_cpu_time=180.0)
     assert result.status == "solved", result.message
     assert mpcc.constraint_violation(result.w, mpcc.p0) <= 1e-6
     assert mpcc.complementarity_residual(result.w, mpcc.p0) <= 1e-9
