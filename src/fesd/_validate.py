@@ -92,6 +92,13 @@ def check_positive(name: str, value: object, *, integer: bool = False, finite: b
     return v
 
 
+def check_fraction(name: str, value: object, *, expected: str = "a value in (0, 1)") -> float:
+    """``value`` as a ``float`` strictly between 0 and 1 (a reduction factor)."""
+    if not is_number(value) or not 0 < float(value) < 1:
+        raise ValueError(f"{name}: expected {expected}, got {value!r}")
+    return float(value)
+
+
 def check_choice(name: str, value: object, choices) -> None:
     """``value`` is one of ``choices`` (any iterable of names, e.g. a registry's keys)."""
     if value not in choices:

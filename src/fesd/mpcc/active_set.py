@@ -43,7 +43,7 @@ import numpy as np
 import scipy.optimize as so
 import scipy.sparse as sp
 
-from fesd._validate import check_int, check_positive
+from fesd._validate import check_fraction, check_int, check_positive
 from fesd.mpcc.homotopy import HomotopyOptions, HomotopySolver, MpccResult, PhaseStats
 from fesd.mpcc.polish import BranchNlp, branch_of
 from fesd.mpcc.problem import Mpcc
@@ -157,11 +157,8 @@ class ActiveSetOptions:
                 f"fallback_relaxations: expected a tuple of names from {list(RELAXATIONS)}, "
                 f"got {fallbacks!r}"
             )
-        kappa = self.resume_kappa
-        if kappa is not None and (
-            isinstance(kappa, bool) or not isinstance(kappa, (int, float)) or not 0 < kappa < 1
-        ):
-            raise ValueError(f"resume_kappa: expected None or a value in (0, 1), got {kappa!r}")
+        if self.resume_kappa is not None:
+            check_fraction("resume_kappa", self.resume_kappa, expected="None or a value in (0, 1)")
         for name in (
             "identify_below",
             "branch_gap",
@@ -485,10 +482,11 @@ class ActiveSetSolver:
             # The homotopy's end, or its branch (also after a failed
             # homotopy), against the dear branches found on the way.
             end = w if self._feasible(w, p) else None
-            mask = self.branch.branch_at(w, p)
-            if end is None and mask.tobytes() not in tried:
-                w_b, ok = self._bnlp(w, p, mask, branch_stats)
-                end = w_b if ok else None
+            if end is None:
+                mask = self.branch.branch_at(w, p)
+                if mask.tobytes() not in tried:
+                    w_b, ok = self._bnlp(w, p, mask, branch_stats)
+                    end = w_b if ok else None
             if end is not None:
                 found.append((mpcc.objective_value(end, p), end))
             if found:

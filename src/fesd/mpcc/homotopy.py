@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
-from fesd._validate import check_choice, check_int, check_positive
+from fesd._validate import check_choice, check_fraction, check_int, check_positive
 from fesd.mpcc.deadline import STOPPED, Deadline
 from fesd.mpcc.problem import Mpcc
 from fesd.mpcc.relaxations import RELAXATIONS, relax
@@ -96,9 +96,7 @@ class HomotopyOptions:
     def __post_init__(self) -> None:
         check_choice("relaxation", self.relaxation, RELAXATIONS)
         check_positive("sigma_0", self.sigma_0)
-        check_positive("kappa", self.kappa)
-        if self.kappa >= 1:
-            raise ValueError(f"kappa: expected a value in (0, 1), got {self.kappa!r}")
+        check_fraction("kappa", self.kappa)
         check_positive("comp_tol", self.comp_tol)
         check_positive("max_homotopy_iter", self.max_homotopy_iter, integer=True)
         check_int("max_retries", self.max_retries, 0)
@@ -314,9 +312,7 @@ class HomotopySolver:
         warm = lam_x0 is not None and lam_g0 is not None
         sigma = opts.sigma_0 if sigma_0 is None else float(sigma_0)
         residual = math.inf
-        kappa = opts.kappa if kappa is None else float(kappa)
-        if not 0 < kappa < 1:
-            raise ValueError(f"kappa: expected a value in (0, 1), got {kappa!r}")
+        kappa = opts.kappa if kappa is None else check_fraction("kappa", kappa)
         last_ok_sigma, last_solved = None, resume
         if resume is not None:
             # As after a solved NLP of this run: warm, and a failure retries from it.
