@@ -57,6 +57,33 @@ def test_relaxations_solve_the_corner_problem(relaxation: str) -> None:
     assert abs(result.f - 1.0) <= 1e-6
 
 
+@pytest.mark.parametrize("relaxation", ["l1_penalty", "scholtes_linf"])
+def test_the_objective_is_the_mpccs_not_the_penalised_one(relaxation: str) -> None:
+    # One NLP at sigma = 1 ends far from complementarity, where the penalty
+    # term of these relaxations is large; f must not include it.
+    options = HomotopyOptions(relaxation=relaxation, max_homotopy_iter=1)
+    result = HomotopySolver(corner_mpcc(), options).solve()
+    assert result.comp_residual > 1e-3
+    w = result.w
+    assert result.f == pytest.approx((w[0] - 1) ** 2 + (w[1] - 1) ** 2, rel=1e-12, abs=1e-15)
+
+
+def test_an_nlp_ipopt_refuses_counts_no_iterations() -> None:
+    # Two equalities in g plus the smoothing equality G H = sigma on two
+    # variables: IPOPT stops before iterating (Not_Enough_Degrees_Of_Freedom),
+    # and CasADi's iter_count is then unset memory.
+    w = ca.SX.sym("w", 2)
+    mpcc = Mpcc(
+        w=w, p=ca.SX(0, 1), f=ca.sumsqr(w), g=ca.vertcat(w[0] + w[1], w[0] - w[1]),
+        lbg=[1.0, 0.0], ubg=[1.0, 0.0], G=w[0], H=w[1], lbw=[0, 0], ubw=[np.inf, np.inf],
+        w0=[0.5, 0.5], p0=[],
+    )  # fmt: skip
+    result = HomotopySolver(mpcc, HomotopyOptions(relaxation="smoothing")).solve()
+    assert result.status == "failed"
+    assert "Not_Enough_Degrees_Of_Freedom" in result.message
+    assert result.iterations == 0
+
+
 def test_infeasible_mpcc_reports_failure() -> None:
     w = ca.SX.sym("w", 2)
     mpcc = Mpcc(

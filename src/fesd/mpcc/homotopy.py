@@ -18,6 +18,7 @@ import casadi as ca
 import numpy as np
 
 from fesd._validate import check_choice, check_fraction, check_int, check_positive
+from fesd.mpcc import ipopt_stats
 from fesd.mpcc.deadline import STOPPED, Deadline
 from fesd.mpcc.problem import Mpcc
 from fesd.mpcc.relaxations import RELAXATIONS, relax
@@ -201,18 +202,6 @@ class MpccResult(Outcome):
         return sum(s.iterations for s in self.nlp_stats)
 
 
-#: CasADi's timers of the NLP functions IPOPT calls (``record_time``).
-_FUNCTION_TIMERS = ("nlp_f", "nlp_g", "nlp_grad", "nlp_grad_f", "nlp_jac_g", "nlp_hess_l")
-
-
-def _function_time(stats: Mapping[str, object]) -> float:
-    """Seconds in function and derivative evaluations of one solve."""
-    times = [
-        float(stats[f"t_wall_{name}"]) for name in _FUNCTION_TIMERS if f"t_wall_{name}" in stats
-    ]
-    return float(sum(times)) if times else math.nan
-
-
 class HomotopySolver:
     """Solves one `Mpcc` by a relaxation homotopy; build once, call `solve` many times."""
 
@@ -325,7 +314,7 @@ class HomotopySolver:
 
         t_start = time.perf_counter()
         stats: list[NlpSolveStats] = []
-        status, message, f_val = Status.NOT_CONVERGED, "", math.nan
+        status, message = Status.NOT_CONVERGED, ""
         finished_by_finisher = False
         retries = 0
         max_retries = opts.max_retries if max_retries is None else max_retries
@@ -360,11 +349,11 @@ class HomotopySolver:
                 NlpSolveStats(
                     sigma=sigma,
                     comp_residual=res_new,
-                    iterations=int(st.get("iter_count", 0)),
+                    iterations=ipopt_stats.iterations(st),
                     cpu_time=float(st.get("t_wall_total", math.nan)),
                     status=ipopt_status,
                     success=ok,
-                    function_time=_function_time(st),
+                    function_time=ipopt_stats.function_time(st),
                 )
             )
             if opts.verbose:
@@ -402,7 +391,6 @@ class HomotopySolver:
             w, residual = w_new, res_new
             extra = x_new[mpcc.n_w :]
             last_ok_sigma = sigma
-            f_val = float(sol["f"])
             lam_x_new = np.asarray(sol["lam_x"], dtype=float).ravel()
             lam_g_new = np.asarray(sol["lam_g"], dtype=float).ravel()
             last_solved = HomotopyState(w.copy(), extra.copy(), lam_x_new, lam_g_new, sigma)
@@ -417,7 +405,6 @@ class HomotopySolver:
                 if finished is not None:
                     w = np.asarray(finished, dtype=float)
                     residual = mpcc.complementarity_residual(w, p_val)
-                    f_val = mpcc.objective_value(w, p_val)
                     status, message = Status.SOLVED, "finished by a branch solve"
                     finished_by_finisher = True
                     break
@@ -433,7 +420,9 @@ class HomotopySolver:
             print(f"  -> {status}: {message}", file=sys.stderr, flush=True)
         return MpccResult(
             w=w,
-            f=f_val if math.isfinite(f_val) else mpcc.objective_value(w, p_val),
+            # The MPCC's objective: the relaxed NLP's adds the penalty of the
+            # l1 and elastic relaxations.
+            f=mpcc.objective_value(w, p_val),
             comp_residual=residual,
             status=status,
             message=message,

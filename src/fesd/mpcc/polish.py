@@ -21,6 +21,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 from scipy.sparse.csgraph import structural_rank
 
+from fesd.mpcc import ipopt_stats
 from fesd.mpcc.deadline import Deadline
 from fesd.mpcc.problem import Mpcc
 from fesd.mpcc.sides import _separable, bound_anchors, separable_support, side_floors
@@ -249,7 +250,7 @@ class BranchNlp:
         lam_x = np.asarray(sol["lam_x"], dtype=float).ravel()
         #: Multipliers of the last solve: bounds of ``w``, of the slacks, and of ``g``.
         self.last_multipliers = (lam_x[: mpcc.n_w], lam_x[mpcc.n_w :], sol["lam_g"])
-        return w, str(st.get("return_status", "unknown")), int(st.get("iter_count", 0))
+        return w, str(st.get("return_status", "unknown")), ipopt_stats.iterations(st)
 
     def branch_at(self, w: np.ndarray, p: np.ndarray) -> np.ndarray:
         """The branch a point suggests, with no variable fixed to zero that need not be.
