@@ -42,6 +42,20 @@ def test_stewart_anitescu_fesd_finds_the_optimum_from_every_guess(reformulation:
         assert result.comp_residual <= 1e-9
 
 
+def test_given_ipopt_options_keep_the_tuned_barrier_settings() -> None:
+    # One added IPOPT option must not discard the OCP's barrier tuning:
+    # the same NLP iterates, so the same iteration counts and optimum.
+    ocp = _stewart_anitescu("fesd")
+    tuned = ocp.solve(x_guess=[-1.0])
+    added = ocp.solve(x_guess=[-1.0], ipopt_options={"print_frequency_iter": 1})
+    assert added.success, added.message
+    assert [s.iterations for s in added.nlp_stats] == [s.iterations for s in tuned.nlp_stats]
+    assert added.cost == tuned.cost
+    # An explicit HomotopyOptions is taken as it is (IPOPT's own defaults).
+    plain = ocp.solve(x_guess=[-1.0], solver=fesd.mpcc.HomotopyOptions())
+    assert [s.iterations for s in plain.nlp_stats] != [s.iterations for s in tuned.nlp_stats]
+
+
 def test_stewart_anitescu_time_stepping_has_artificial_minima(reformulation: str) -> None:
     ocp = _stewart_anitescu("time_stepping", reformulation)
     ends = [ocp.solve(x_guess=[g]).x0[0] for g in GUESSES]

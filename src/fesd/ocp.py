@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 
 import casadi as ca
@@ -489,7 +489,8 @@ class Ocp:
             after every homotopy and branch NLP. Default: silent.
         **solver_options
             Fields of `HomotopyOptions` by name (``comp_tol``, ``max_iter``,
-            ``verbose``, ...).
+            ``verbose``, ...). Without ``solver``, ``ipopt_options`` are
+            added to (and override by name) the default barrier settings.
 
         Returns
         -------
@@ -502,6 +503,10 @@ class Ocp:
         s_opts = solver or HomotopyOptions(
             ipopt_options=_OCP_IPOPT, nlp_tol=_OCP_NLP_TOL, kappa=_OCP_KAPPA
         )
+        if solver is None and isinstance(kw.get("ipopt_options"), Mapping):
+            # Given IPOPT options add to the tuned barrier settings, as one
+            # more option (a print level, say) should not discard them.
+            kw["ipopt_options"] = {**_OCP_IPOPT, **kw["ipopt_options"]}
         s_opts = replace(s_opts, **kw) if kw else s_opts
         report = reporter(progress)
         return self._build().solve(x_guess, u_guess, self._p_values, s_opts, report)

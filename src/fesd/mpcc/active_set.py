@@ -47,7 +47,7 @@ from fesd._validate import check_fraction, check_int, check_positive
 from fesd.mpcc.homotopy import HomotopyOptions, HomotopySolver, MpccResult, PhaseStats
 from fesd.mpcc.polish import BranchNlp, branch_of
 from fesd.mpcc.problem import Mpcc
-from fesd.mpcc.relaxations import RELAXATIONS
+from fesd.mpcc.relaxations import RELAXATIONS, grouped_pairs
 from fesd.numeric import NumericFunction
 from fesd.status import Status
 
@@ -86,7 +86,11 @@ class ActiveSetOptions:
         Relaxations Phase I tries, in order, when the homotopy's relaxation
         (`HomotopyOptions.relaxation`) ends without a feasible complementary
         point; the elastic l-infinity mode recovers where the first NLP of
-        plain Scholtes is infeasible.
+        plain Scholtes is infeasible, and ``"scholtes_grouped"`` where the
+        Scholtes path of stage-wise pairs runs into a locally infeasible
+        relaxation (NOSBENCH TIMF1D_004 STEP_3, whose aggregated twin STEP_4
+        Scholtes solves). ``"scholtes_grouped"`` is skipped on an MPCC
+        without pairs that share a side (it would be Scholtes again).
     retries_before_fallback : int
         Retries (`HomotopyOptions.max_retries`, at most) of every homotopy
         but the last one before Phase I moves on to the next relaxation. A
@@ -135,7 +139,7 @@ class ActiveSetOptions:
     """
 
     start: str = "homotopy"
-    fallback_relaxations: tuple[str, ...] = ("scholtes_linf",)
+    fallback_relaxations: tuple[str, ...] = ("scholtes_linf", "scholtes_grouped")
     retries_before_fallback: int = 1
     resume_kappa: float | None = 0.5
     identify_below: float = 1e-3
@@ -206,6 +210,9 @@ class ActiveSetSolver:
         h = self.homotopy_options
         relaxations = [h.relaxation]
         relaxations += [r for r in self.options.fallback_relaxations if r not in relaxations]
+        if "scholtes_grouped" in relaxations[1:] and not _shares_a_side(mpcc):
+            # Without a shared side it is plain Scholtes again.
+            relaxations.remove("scholtes_grouped")
         # Each homotopy but the last moves on after fewer retries.
         retries = min(h.max_retries, self.options.retries_before_fallback)
         self._homotopies = [
@@ -644,6 +651,10 @@ class ActiveSetSolver:
             n_biactive=n_biactive,
             phases=phases,
         )
+
+
+def _shares_a_side(mpcc: Mpcc) -> bool:
+    return int(grouped_pairs(mpcc.G, mpcc.H)[0].numel()) < mpcc.n_comp
 
 
 def _merged(first: MpccResult, second: MpccResult) -> MpccResult:

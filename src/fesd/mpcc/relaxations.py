@@ -16,7 +16,7 @@ from fesd._validate import check_choice, symbol_id, symbol_ids
 from fesd.mpcc.problem import Mpcc
 from fesd.mpcc.sides import bound_anchors
 
-__all__ = ["RELAXATIONS", "RelaxedNlp", "relax"]
+__all__ = ["RELAXATIONS", "RelaxedNlp", "grouped_pairs", "relax"]
 
 
 @dataclass(frozen=True)
@@ -101,6 +101,43 @@ def _scholtes_linf(G: ca.SX, H: ca.SX, sigma: ca.SX, out: _Pieces) -> None:
     out.cost = s / sigma
 
 
+def _groups_of_equal_entries(side: ca.SX) -> list[list[int]]:
+    """Indices of the entries of ``side`` grouped by equal expression, in order."""
+    # The printed form finds candidates fast; is_equal confirms them (two
+    # different symbols may share a name).
+    by_text: dict[str, list[list[int]]] = {}
+    for i in range(int(side.numel())):
+        candidates = by_text.setdefault(str(side[i]), [])
+        for group in candidates:
+            if ca.is_equal(side[group[0]], side[i], 64):
+                group.append(i)
+                break
+        else:
+            candidates.append([i])
+    return sorted((g for groups in by_text.values() for g in groups), key=lambda g: g[0])
+
+
+def grouped_pairs(G: ca.SX, H: ca.SX) -> tuple[ca.SX, ca.SX]:
+    """The pairs merged where they share a side: ``(sum of the other sides, shared side)``.
+
+    Pairs ``0 <= G_i ⟂ H >= 0`` with one ``H`` hold together exactly when
+    ``0 <= sum_i G_i ⟂ H >= 0`` does, as every ``G_i >= 0``: the sums of
+    the aggregated cross-complementarity variants
+    (`fesd.discretization.CROSS_COMP_MODES`), found on the data.
+    Of the two sides, the one whose sharing merges more pairs is used.
+    """
+    by_h, by_g = _groups_of_equal_entries(H), _groups_of_equal_entries(G)
+    if len(by_g) < len(by_h):
+        G, H, by_h = H, G, by_g
+    sums = ca.vertcat(*[ca.sum1(G[group]) for group in by_h])
+    return sums, ca.vertcat(*[H[group[0]] for group in by_h])
+
+
+def _scholtes_grouped(G: ca.SX, H: ca.SX, sigma: ca.SX, out: _Pieces) -> None:
+    sums, shared = grouped_pairs(G, H)
+    out.row(sums * shared - sigma, -np.inf, 0.0)
+
+
 def _lin_fukushima(G: ca.SX, H: ca.SX, sigma: ca.SX, out: _Pieces) -> None:
     out.row(G * H - sigma**2, -np.inf, 0.0)
     out.row((G + sigma) * (H + sigma) - sigma**2, 0.0, np.inf)
@@ -114,6 +151,7 @@ _RELAXED_PAIRS = MappingProxyType(
         "l1_penalty": _l1_penalty,
         "scholtes_linf": _scholtes_linf,
         "lin_fukushima": _lin_fukushima,
+        "scholtes_grouped": _scholtes_grouped,
     }
 )
 #: Names of the relaxations (the keys of `_RELAXED_PAIRS`):
@@ -125,7 +163,12 @@ _RELAXED_PAIRS = MappingProxyType(
 #:   ``G_i H_i <= s`` for every pair and ``s / sigma`` added to the cost
 #:   (the NOSBENCH paper's most robust setting);
 #: * ``"lin_fukushima"``: ``G_i H_i <= sigma^2`` and
-#:   ``(G_i + sigma)(H_i + sigma) >= sigma^2`` (Lin and Fukushima, 2005).
+#:   ``(G_i + sigma)(H_i + sigma) >= sigma^2`` (Lin and Fukushima, 2005);
+#: * ``"scholtes_grouped"``: Scholtes on `grouped_pairs`,
+#:   ``(sum_{i in I} G_i) H <= sigma`` for the pairs ``I`` that share ``H``
+#:   (or ``G``). Its relaxed sets are smaller than plain Scholtes' and its
+#:   path differs: on a stage-wise cross-complementarity problem it is the
+#:   path of the aggregated variant.
 RELAXATIONS: tuple[str, ...] = tuple(_RELAXED_PAIRS)
 
 

@@ -62,7 +62,7 @@ def solve(
     method : str
         One of `METHODS`: the relaxation homotopies ``"scholtes"``,
         ``"smoothing"``, ``"l1_penalty"``, ``"scholtes_linf"``,
-        ``"lin_fukushima"``, or ``"active_set"`` (relaxation until the branch
+        ``"lin_fukushima"``, ``"scholtes_grouped"``, or ``"active_set"`` (relaxation until the branch
         is clear, then branch NLPs and LPECs to a B-stationary point).
     **options
         Fields of `HomotopyOptions` (all methods; ``time_limit`` in seconds
