@@ -513,3 +513,88 @@ def test_tfpob_step_3_is_solved_by_continuing_the_homotopy_that_gave_up() -> Non
     continued = sigmas[last_failure + 1 :]
     assert continued.size >= 2
     np.testing.assert_allclose(continued[1:] / continued[:-1], 0.5, rtol=1e-12)
+
+
+def test_the_grouped_fallback_runs_only_where_pairs_share_a_side() -> None:
+    def relaxations(mpcc: Mpcc) -> list[str]:
+        return [h.options.relaxation for h in ActiveSetSolver(mpcc)._homotopies]
+
+    assert relaxations(_two_minimisers()) == ["scholtes", "scholtes_linf"]
+    w = ca.SX.sym("w", 3)
+    shared = _mpcc(
+        ca.sumsqr(w - 1), w, w[:2], ca.vertcat(w[2], w[2]),
+        lbw=[0, 0, 0], ubw=[np.inf] * 3, w0=[0.5, 0.5, 0.5],
+    )  # fmt: skip
+    assert relaxations(shared) == ["scholtes", "scholtes_linf", "scholtes_grouped"]
+
+
+def test_timf1d_step_3_is_solved_by_the_grouped_fallback() -> None:
+    """TIMF1D_004 STEP_3 (stage-wise cross complementarity): from the
+    sigma = 1e-3 point every Scholtes NLP is locally infeasible, and the
+    elastic mode ends at residual 1e-2. Its twin STEP_4 sums the pairs that
+    share a side; the grouped relaxation takes that path. The point is
+    checked on the MPCC itself, and against the twin: STEP_4 solved without
+    the grouped fallback gives a point that meets STEP_3's constraints
+    (measured: violation 3.6e-11, residual 0) at the same objective."""
+    from nosbench_data import MISSING, nosbench_problems
+
+    from fesd.mpcc import load_nosbench
+
+    problems = nosbench_problems()
+    if not problems:
+        pytest.skip(MISSING)
+    names = [f"TIMF1D_001_001_004_1_GL_STEP_{v}_ELC_0" for v in "34"]
+    paths = [next(problems.glob(f"{name}.json*"), None) for name in names]
+    if None in paths:
+        pytest.skip("TIMF1D_004 is not in the dev subset")
+    step_3, step_4 = (load_nosbench(p) for p in paths)
+    without = solve(step_3, method="active_set", fallback_relaxations=("scholtes_linf",))
+    assert without.status != "solved"
+    result = solve(step_3, method="active_set")
+    assert result.status == "solved", result.message
+    assert step_3.constraint_violation(result.w, step_3.p0) <= 1e-6
+    assert step_3.complementarity_residual(result.w, step_3.p0) <= 1e-9
+    twin = solve(step_4, method="active_set", fallback_relaxations=("scholtes_linf",))
+    assert twin.status == "solved", twin.message
+    assert step_3.constraint_violation(twin.w, step_3.p0) <= 1e-6
+    assert step_3.complementarity_residual(twin.w, step_3.p0) <= 1e-9
+    # Both NLP solutions to IPOPT's tolerance 1e-10 of one local optimum.
+    assert abs(result.f - twin.f) <= 1e-8 * abs(twin.f)
+
+
+def test_fallback_homotopies_are_built_only_when_reached() -> None:
+    solver = ActiveSetSolver(_two_minimisers(w0=(0.6, 0.3)))
+    assert solver.solve().success
+    assert len(solver._homotopies) == 2
+    assert list(solver._homotopies._built) == [0]  # scholtes_linf never built
+
+
+@pytest.mark.parametrize("method", ["scholtes", "active_set"])
+def test_the_time_limit_includes_building_the_nlps(method: str, monkeypatch) -> None:
+    import time
+
+    from fesd.mpcc import HomotopySolver
+
+    build = HomotopySolver.__init__
+
+    def slow_build(self, *args, **kwargs):
+        time.sleep(0.3)  # a large MPCC's nlpsol: longer than the whole limit
+        build(self, *args, **kwargs)
+
+    monkeypatch.setattr(HomotopySolver, "__init__", slow_build)
+    given = []
+    for cls in (HomotopySolver, ActiveSetSolver):
+        run = cls.solve
+
+        def spy(self, *args, _run=run, **kwargs):
+            given.append(kwargs.get("time_limit"))
+            return _run(self, *args, **kwargs)
+
+        monkeypatch.setattr(cls, "solve", spy)
+    assert solve(_two_minimisers(w0=(0.6, 0.3)), method).success  # no limit
+    given.clear()
+    result = solve(_two_minimisers(w0=(0.6, 0.3)), method, time_limit=0.2)
+    # What is left after the build (nothing: the 1 ms floor) is all the solve gets.
+    assert given[0] == pytest.approx(1e-3)
+    if method == "scholtes":
+        assert result.status == "time_limit", result.message

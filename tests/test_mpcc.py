@@ -20,6 +20,7 @@ from fesd.mpcc import (
     load_nosbench,
     relax,
 )
+from fesd.mpcc.relaxations import grouped_pairs
 
 NOSBENCH = nosbench_problems() or Path("missing")
 
@@ -50,11 +51,44 @@ def test_sign_rows_are_added_when_bounds_do_not_imply_them() -> None:
     assert nlp_bounded.g.numel() == 1  # only G H <= sigma
 
 
-@pytest.mark.parametrize("relaxation", ["scholtes", "smoothing", "l1_penalty"])
+@pytest.mark.parametrize("relaxation", ["scholtes", "smoothing", "l1_penalty", "scholtes_grouped"])
 def test_relaxations_solve_the_corner_problem(relaxation: str) -> None:
     result = HomotopySolver(corner_mpcc(), HomotopyOptions(relaxation=relaxation)).solve()
     assert result.success, result.message
     assert abs(result.f - 1.0) <= 1e-6
+
+
+def test_pairs_that_share_a_side_are_grouped() -> None:
+    a, b, c, x, y = (ca.SX.sym(n) for n in "abcxy")
+    # Shared H: (a, x), (b, x), (c, y) become (a + b, x), (c, y).
+    sums, shared = grouped_pairs(ca.vertcat(a, b, c), ca.vertcat(x, x, y))
+    assert ca.is_equal(ca.simplify(sums[0] - (a + b)), ca.SX(0), 8)
+    assert ca.is_equal(sums[1], c) and ca.is_equal(shared[0], x) and ca.is_equal(shared[1], y)
+    # Shared G merges more here: (a, x), (a, y), (a, 1 - x) become (x + y + 1 - x, a).
+    sums, shared = grouped_pairs(ca.vertcat(a, a, a), ca.vertcat(x, y, 1 - x))
+    assert sums.numel() == 1 and ca.is_equal(shared[0], a)
+    # Two symbols of one name are not one side.
+    s1, s2 = ca.SX.sym("s"), ca.SX.sym("s")
+    sums, _ = grouped_pairs(ca.vertcat(a, b), ca.vertcat(s1, s2))
+    assert sums.numel() == 2
+
+
+def test_grouped_scholtes_solves_pairs_that_share_a_side() -> None:
+    # min (a - 1)^2 + (b - 1)^2 + (x - 1)^2, 0 <= a ⟂ x >= 0, 0 <= b ⟂ x >= 0:
+    # local minimisers (1, 1, 0) with f = 1 and (0, 0, 1) with f = 2; one
+    # relaxed row (a + b) x <= sigma instead of two.
+    w = ca.SX.sym("w", 3)
+    mpcc = Mpcc(
+        w=w, p=ca.SX(0, 1), f=ca.sumsqr(w - 1), g=ca.SX(0, 1), lbg=[], ubg=[],
+        G=w[:2], H=ca.vertcat(w[2], w[2]), lbw=[0, 0, 0], ubw=[np.inf] * 3,
+        w0=[0.6, 0.6, 0.3], p0=[],
+    )  # fmt: skip
+    assert relax(mpcc, "scholtes_grouped").g.numel() == 1
+    result = HomotopySolver(mpcc, HomotopyOptions(relaxation="scholtes_grouped")).solve()
+    assert result.success, result.message
+    # The NLP tolerance 1e-10 on a well-conditioned problem.
+    np.testing.assert_allclose(result.w, [1.0, 1.0, 0.0], atol=1e-8)
+    assert abs(result.f - 1.0) <= 1e-8
 
 
 @pytest.mark.parametrize("relaxation", ["l1_penalty", "scholtes_linf"])

@@ -36,6 +36,7 @@ import math
 import os
 import sys
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
 
 import casadi as ca
@@ -215,17 +216,17 @@ class ActiveSetSolver:
             relaxations.remove("scholtes_grouped")
         # Each homotopy but the last moves on after fewer retries.
         retries = min(h.max_retries, self.options.retries_before_fallback)
-        self._homotopies = [
-            HomotopySolver(
-                mpcc,
+        self._homotopies = _Homotopies(
+            mpcc,
+            [
                 replace(
                     h,
                     relaxation=r,
                     max_retries=h.max_retries if k == len(relaxations) - 1 else retries,
-                ),
-            )
-            for k, r in enumerate(relaxations)
-        ]
+                )
+                for k, r in enumerate(relaxations)
+            ],
+        )
         self.homotopy = self._homotopies[0]
         self.branch = BranchNlp(
             mpcc,
@@ -517,10 +518,11 @@ class ActiveSetSolver:
         if opts.start == "homotopy" or not self._feasible(w, p):
             # The branch of the guess is infeasible (or no guess): relax, with
             # the fallback relaxations while no feasible point turns up.
-            for k, homotopy in enumerate(self._homotopies):
+            for k in range(len(self._homotopies)):
                 last = k == len(self._homotopies) - 1
                 if phase1 is not None and time.perf_counter() - t_start > time_limit:
                     break
+                homotopy = self._homotopies[k]
                 remaining = max(time_limit - (time.perf_counter() - t_start), 1e-3)
                 run = homotopy.solve(
                     w_start,
@@ -651,6 +653,28 @@ class ActiveSetSolver:
             n_biactive=n_biactive,
             phases=phases,
         )
+
+
+class _Homotopies(Sequence):
+    """The homotopies of Phase I, each built when first used.
+
+    Building one costs a few tenths of a second on a large MPCC (NOSBENCH
+    DSCSP), and most problems never reach a fallback.
+    """
+
+    def __init__(self, mpcc: Mpcc, options: list[HomotopyOptions]) -> None:
+        self._mpcc = mpcc
+        self._options = options
+        self._built: dict[int, HomotopySolver] = {}
+
+    def __len__(self) -> int:
+        return len(self._options)
+
+    def __getitem__(self, k: int) -> HomotopySolver:
+        k = range(len(self._options))[k]
+        if k not in self._built:
+            self._built[k] = HomotopySolver(self._mpcc, self._options[k])
+        return self._built[k]
 
 
 def _shares_a_side(mpcc: Mpcc) -> bool:

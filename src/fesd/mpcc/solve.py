@@ -11,6 +11,7 @@ violation ``<= constraint_tol`` and ``max_i min(|G_i|, |H_i|) <= comp_tol``.
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import fields, replace
 
 import numpy as np
@@ -62,8 +63,9 @@ def solve(
     method : str
         One of `METHODS`: the relaxation homotopies ``"scholtes"``,
         ``"smoothing"``, ``"l1_penalty"``, ``"scholtes_linf"``,
-        ``"lin_fukushima"``, ``"scholtes_grouped"``, or ``"active_set"`` (relaxation until the branch
-        is clear, then branch NLPs and LPECs to a B-stationary point).
+        ``"lin_fukushima"``, ``"scholtes_grouped"``, or ``"active_set"``
+        (relaxation until the branch is clear, then branch NLPs and LPECs to
+        a B-stationary point).
     **options
         Fields of `HomotopyOptions` (all methods; ``time_limit`` in seconds
         bounds the whole solve) and of `ActiveSetOptions` (``"active_set"``),
@@ -81,14 +83,21 @@ def solve(
         raise ValueError(f"mpcc: expected an Mpcc, got {type(mpcc).__name__}")
     if method not in METHODS:
         raise ValueError(f"method: expected one of {sorted(METHODS)}, got {method!r}")
+    t_start = time.perf_counter()
     relaxation = options.pop("relaxation", "scholtes") if method == "active_set" else method
     parts = _split(method, options)
     homotopy = HomotopyOptions(relaxation=relaxation, **parts[0])
     mpcc = _with_data_pairs_fixed(mpcc, mpcc.p0 if p is None else p, homotopy.comp_tol)
+
+    def remaining() -> float:
+        # The time limit bounds the whole call, building the NLPs included.
+        return max(homotopy.time_limit - (time.perf_counter() - t_start), 1e-3)
+
     if method == "active_set":
         solver = ActiveSetSolver(mpcc, ActiveSetOptions(**parts[1]), homotopy)
-        return solver.solve(w0, p, time_limit=homotopy.time_limit)
-    result = HomotopySolver(mpcc, homotopy).solve(w0, p)
+        return solver.solve(w0, p, time_limit=remaining())
+    solver = HomotopySolver(mpcc, homotopy)
+    result = solver.solve(w0, p, time_limit=remaining())
     return _checked(mpcc, result, homotopy, p)
 
 
