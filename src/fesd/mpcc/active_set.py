@@ -89,9 +89,10 @@ class ActiveSetOptions:
         point; the elastic l-infinity mode recovers where the first NLP of
         plain Scholtes is infeasible, and ``"scholtes_grouped"`` where the
         Scholtes path of stage-wise pairs runs into a locally infeasible
-        relaxation (NOSBENCH TIMF1D_004 STEP_3, whose aggregated twin STEP_4
-        Scholtes solves). ``"scholtes_grouped"`` is skipped on an MPCC
-        without pairs that share a side (it would be Scholtes again).
+        relaxation (NOSBENCH TIMF1D_004 STEP_3; its aggregated twin STEP_4
+        is solved from the Scholtes path). ``"scholtes_grouped"`` is skipped
+        on an MPCC without pairs that share a side (it would be Scholtes
+        again).
     retries_before_fallback : int
         Retries (`HomotopyOptions.max_retries`, at most) of every homotopy
         but the last one before Phase I moves on to the next relaxation. A
