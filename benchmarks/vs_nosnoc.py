@@ -38,6 +38,7 @@ import numpy as np
 
 import fesd
 from fesd import DiscretizationOptions, HomotopyOptions, ocp_examples
+from fesd.ocp import default_solver
 from fesd.ocp_examples import C_A, C_B, Q_TARGET, T_FINAL, U_MAX, V_MAX, X0
 from fesd.systems import Benchmark, system
 
@@ -1047,8 +1048,8 @@ def _nosnoc_homotopy(raw: dict[str, Any]) -> str:
     )
 
 
-def _fesd_homotopy() -> str:
-    h = HomotopyOptions()
+def _fesd_homotopy(h: HomotopyOptions | None = None) -> str:
+    h = HomotopyOptions() if h is None else h
     return (
         f"{h.relaxation}, sigma_0={h.sigma_0}, kappa={h.kappa}, stop at comp_tol, at most "
         f"{h.max_homotopy_iter} NLPs, IPOPT tol {h.nlp_tol}"
@@ -1098,7 +1099,8 @@ def ocp_notes(cases: list[dict[str, Any]]) -> list[str]:
     ]
     return notes_lines(
         [
-            f"fesd homotopy: {_fesd_homotopy()}.",
+            f"fesd homotopy: {_fesd_homotopy(default_solver())}, then the finishing "
+            f"branch NLP (fesd.ocp.default_solver); IPOPT {dict(default_solver().ipopt_options)}.",
             f"nosnoc homotopy: {_nosnoc_homotopy(ocp_first_raw(cases))}.",
             "Tolerance check of the reference: " + ("; ".join(check_lines) or "not run") + ".",
             "Max deviation of each package's own state at the control-interval boundaries "

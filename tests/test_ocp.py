@@ -54,6 +54,10 @@ def test_given_ipopt_options_keep_the_tuned_barrier_settings() -> None:
     # An explicit HomotopyOptions is taken as it is (IPOPT's own defaults).
     plain = ocp.solve(x_guess=[-1.0], solver=fesd.mpcc.HomotopyOptions())
     assert [s.iterations for s in plain.nlp_stats] != [s.iterations for s in tuned.nlp_stats]
+    # default_solver() is what a solve without solver= runs (the benchmarks print it).
+    default = ocp.solve(x_guess=[-1.0], solver=fesd.ocp.default_solver())
+    assert [s.iterations for s in default.nlp_stats] == [s.iterations for s in tuned.nlp_stats]
+    assert default.cost == tuned.cost
 
 
 def test_stewart_anitescu_time_stepping_has_artificial_minima(reformulation: str) -> None:

@@ -60,7 +60,16 @@ from fesd.reformulation import (
 from fesd.results import OcpResult, active_sets, switch_times_of
 from fesd.status import Status
 
-__all__ = ["METHODS", "Constraint", "Cost", "FreeTime", "Ocp", "OcpData", "OcpOptions"]
+__all__ = [
+    "METHODS",
+    "Constraint",
+    "Cost",
+    "FreeTime",
+    "Ocp",
+    "OcpData",
+    "OcpOptions",
+    "default_solver",
+]
 
 #: ``"fesd"``, ``"time_stepping"`` (standard, fixed h) or ``"smoothing"`` (tanh baseline).
 METHODS = ("fesd", "time_stepping", "smoothing")
@@ -89,6 +98,18 @@ _OCP_IPOPT = {
     "warm_start_slack_bound_frac": 1e-3,
     "warm_start_mult_bound_push": 1e-3,
 }
+
+
+def default_solver() -> HomotopyOptions:
+    """The homotopy options `Ocp.solve` uses without ``solver=``.
+
+    Scholtes from ``sigma = 1`` with ``kappa = 0.01``, IPOPT's adaptive
+    barrier strategy and a moderate warm start, each relaxed NLP to
+    ``nlp_tol = 1e-6``; the branch NLP that finishes the solve is solved to
+    1e-10.
+    """
+    return HomotopyOptions(ipopt_options=dict(_OCP_IPOPT), nlp_tol=_OCP_NLP_TOL, kappa=_OCP_KAPPA)
+
 
 # A region counts as active for the branch NLP when its weight exceeds this
 # at some stage: far above what a relaxation leaves in inactive regions
@@ -480,8 +501,8 @@ class Ocp:
             fixed initial state).
         u_guess : array (n_u,) or (n_intervals, n_u), optional
         solver : HomotopyOptions, optional
-            Default: `HomotopyOptions` with IPOPT's adaptive barrier strategy,
-            ``nlp_tol=1e-6`` and ``kappa=0.01`` (the final branch NLP is solved to 1e-10).
+            Default: `default_solver()` (IPOPT's adaptive barrier strategy,
+            ``nlp_tol=1e-6`` and ``kappa=0.01``; the final branch NLP is solved to 1e-10).
         progress : bool or callable, optional
             ``True``: a line on ``sys.stderr`` at most once per second once the
             solve has taken a second (`fesd.ProgressPrinter`); a callable is
@@ -500,9 +521,7 @@ class Ocp:
             guess (the message names it, with the time and state).
         """
         (kw,) = split_options(solver_options, HomotopyOptions)
-        s_opts = solver or HomotopyOptions(
-            ipopt_options=_OCP_IPOPT, nlp_tol=_OCP_NLP_TOL, kappa=_OCP_KAPPA
-        )
+        s_opts = solver or default_solver()
         if solver is None and isinstance(kw.get("ipopt_options"), Mapping):
             # Given IPOPT options add to the tuned barrier settings, as one
             # more option (a print level, say) should not discard them.
