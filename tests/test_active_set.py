@@ -10,6 +10,7 @@ from fesd.mpcc import (
     METHODS,
     ActiveSetOptions,
     ActiveSetSolver,
+    HomotopyOptions,
     Mpcc,
     classify_stationarity,
     solve,
@@ -388,8 +389,6 @@ def test_phase_one_moves_to_the_fallback_after_one_retry() -> None:
 def test_the_feasibility_lpec_waits_for_the_last_relaxation_far_from_a_branch() -> None:
     # Scholtes fails at a residual far above identify_below: the expensive
     # projection onto a branch is left to after the fallback relaxation.
-    from fesd.mpcc import HomotopyOptions
-
     mpcc = _failing_nlps()
     solver = ActiveSetSolver(mpcc, ActiveSetOptions(), HomotopyOptions(max_iter=1))
     calls = []
@@ -526,6 +525,12 @@ def test_the_grouped_fallback_runs_only_where_pairs_share_a_side() -> None:
         lbw=[0, 0, 0], ubw=[np.inf] * 3, w0=[0.5, 0.5, 0.5],
     )  # fmt: skip
     assert relaxations(shared) == ["scholtes", "scholtes_linf", "scholtes_grouped"]
+    # Without plain Scholtes among them, the grouped one is the only Scholtes path.
+    other = HomotopyOptions(relaxation="lin_fukushima")
+    kept = [
+        h.options.relaxation for h in ActiveSetSolver(_two_minimisers(), None, other)._homotopies
+    ]
+    assert kept == ["lin_fukushima", "scholtes_linf", "scholtes_grouped"]
 
 
 def test_timf1d_step_3_is_solved_by_the_grouped_fallback() -> None:

@@ -91,8 +91,8 @@ class ActiveSetOptions:
         Scholtes path of stage-wise pairs runs into a locally infeasible
         relaxation (NOSBENCH TIMF1D_004 STEP_3; its aggregated twin STEP_4
         is solved from the Scholtes path). ``"scholtes_grouped"`` is skipped
-        on an MPCC without pairs that share a side (it would be Scholtes
-        again).
+        on an MPCC without pairs that share a side when plain ``"scholtes"``
+        runs too (it would be that homotopy again).
     retries_before_fallback : int
         Retries (`HomotopyOptions.max_retries`, at most) of every homotopy
         but the last one before Phase I moves on to the next relaxation. A
@@ -212,8 +212,9 @@ class ActiveSetSolver:
         h = self.homotopy_options
         relaxations = [h.relaxation]
         relaxations += [r for r in self.options.fallback_relaxations if r not in relaxations]
-        if "scholtes_grouped" in relaxations[1:] and not _shares_a_side(mpcc):
-            # Without a shared side it is plain Scholtes again.
+        redundant = "scholtes" in relaxations and "scholtes_grouped" in relaxations[1:]
+        if redundant and not _shares_a_side(mpcc):
+            # Without a shared side it is the plain Scholtes homotopy again.
             relaxations.remove("scholtes_grouped")
         # Each homotopy but the last moves on after fewer retries.
         retries = min(h.max_retries, self.options.retries_before_fallback)
