@@ -11,6 +11,8 @@ Prints, per grid:
   of the pairs the point's branch (`BranchNlp.branch_at`, which side of each
   pair is zero) decides differently from the final solution's, and the cost
   of the relaxed point against the final one;
+* the solve started from the optimum's own states and controls: a floor of
+  what any initial guess (a simulated trajectory included) can give;
 * the simulated trajectory of the initial control guess (u = 0) on the same
   grid: its switch times against the optimum's, i.e. whether a simulation
   would hand the solver the optimum's active set.
@@ -33,7 +35,7 @@ import numpy as np
 import fesd
 from fesd import ocp_examples
 from fesd.mpcc import HomotopySolver
-from fesd.ocp import _initial_guess
+from fesd.ocp import _initial_guess, _Run
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from vs_nosnoc import COMP_TOL, OCP_CASES, OcpCase, sliding_mode_ocp  # noqa: E402
@@ -74,6 +76,7 @@ def profile(case: OcpCase) -> None:
         f"{iterations} IPOPT iterations; cost {result.cost:.10f}"
     )
     identification(ocp, result)
+    from_the_optimum(ocp, result)
     simulated(case, result)
 
 
@@ -100,12 +103,40 @@ def identification(ocp: fesd.Ocp, result) -> None:
         w = run.w
         wrong = int(np.count_nonzero(branch.branch_at(w, p) != final))
         f_relaxed = tr.mpcc_exact.objective_value(w, p)
+        # The OCP's branch NLP from this point (it also picks the boundaries
+        # of equal steps), whether or not the solve tried it there.
+        w_b, status, _ = solver._branch_nlp(w, p, options, _Run())
+        f_branch = tr.mpcc_exact.objective_value(w_b, p)
         print(
             f"     sigma {sigma:7.0e}: residual {run.comp_residual:8.2e}, {wrong:4d} of "
             f"{final.size} pairs differ, relaxed cost {f_relaxed:.6f} "
-            f"({100 * (f_relaxed - result.cost) / result.cost:+.2f}% of the optimum)"
+            f"({100 * (f_relaxed - result.cost) / result.cost:+.2f}% of the optimum); "
+            f"its branch NLP: {status}, cost {f_branch:.6f}"
         )
         sigma *= options.kappa
+
+
+def from_the_optimum(ocp: fesd.Ocp, result) -> None:
+    """A floor of the IPOPT path: the solve started from the optimum's own states
+    and controls (what no initial guess can beat), with the default homotopy and
+    from smaller first relaxations."""
+    t_opt, x_opt = result.t, result.x
+
+    def x_guess(t: float) -> np.ndarray:
+        return np.array([np.interp(t, t_opt, x_opt[:, i]) for i in range(x_opt.shape[1])])
+
+    print("   started from the optimum's x(t) and u:")
+    for sigma_0 in (None, 1e-2, 1e-4):
+        kw = {} if sigma_0 is None else {"sigma_0": sigma_0}
+        t0 = time.perf_counter()
+        res = ocp.solve(comp_tol=COMP_TOL, x_guess=x_guess, u_guess=result.u, **kw)
+        elapsed = time.perf_counter() - t0
+        iterations = [s.iterations for s in res.nlp_stats], [s.iterations for s in res.branch_stats]
+        print(
+            f"     sigma_0 {'default' if sigma_0 is None else f'{sigma_0:.0e}':>7}: "
+            f"{elapsed:.3f} s, IPOPT iterations {iterations[0]} + branch {iterations[1]}, "
+            f"cost {res.cost:.10f} ({res.status})"
+        )
 
 
 def simulated(case: OcpCase, result) -> None:
