@@ -137,6 +137,8 @@ def test_solve_rejects_bad_input() -> None:
         ActiveSetOptions(start="nowhere")
     with pytest.raises(ValueError, match="^step_max_iter:"):
         ActiveSetOptions(step_max_iter=0)
+    with pytest.raises(ValueError, match="^look_ahead:"):
+        ActiveSetOptions(look_ahead=-1)
     with pytest.raises(ValueError, match="^fallback_relaxations:"):
         ActiveSetOptions(fallback_relaxations=("magic",))
     with pytest.raises(ValueError, match="^mpcc:"):
@@ -209,7 +211,7 @@ def test_the_time_limit_holds_inside_a_long_nlp() -> None:
 )
 def test_a_branch_dearer_than_its_relaxed_point_does_not_end_phase_one(name: str) -> None:
     """A wrong branch found early is kept but does not end Phase I: accepting it
-    (``branch_gap=inf``, the old rule) gives a worse objective than plain
+    (``branch_gap=inf`` without a look ahead, the old rule) gives a worse objective than plain
     Scholtes run to the end, a different, independent method; going on with
     the homotopy gives Scholtes' objective."""
     import math
@@ -225,8 +227,8 @@ def test_a_branch_dearer_than_its_relaxed_point_does_not_end_phase_one(name: str
     if path is None:
         pytest.skip(f"{name} is not in the dev subset")
     mpcc = load_nosbench(path)
-    first = solve(mpcc, method="active_set", branch_gap=math.inf)
-    default = solve(mpcc, method="active_set")
+    first = solve(mpcc, method="active_set", branch_gap=math.inf, look_ahead=0)
+    default = solve(mpcc, method="active_set", look_ahead=0)
     scholtes = solve(mpcc, method="scholtes")
     for result in (first, default, scholtes):
         assert result.status == "solved", result.message
@@ -565,6 +567,36 @@ def test_timf1d_step_3_is_solved_by_the_grouped_fallback() -> None:
     assert step_3.complementarity_residual(twin.w, step_3.p0) <= 1e-9
     # Both NLP solutions to IPOPT's tolerance 1e-10 of one local optimum.
     assert abs(result.f - twin.f) <= 1e-8 * abs(twin.f)
+
+
+def test_phase_one_looks_one_nlp_past_an_accepted_branch() -> None:
+    """CARTIM_035 STEWART_4: the branch of the Scholtes point at residual
+    3.4e-4 passes the gap test (relaxed 13.99997, branch 14.0) and is a local
+    minimiser; the next Scholtes NLP heads for another one, whose branch costs
+    13.3333. Plain Scholtes, run to comp_tol on its own, ends there too: the
+    cheaper point is the Scholtes path's, not the look-ahead's invention."""
+    from nosbench_data import MISSING, nosbench_problems
+
+    from fesd.mpcc import load_nosbench
+
+    problems = nosbench_problems()
+    if not problems:
+        pytest.skip(MISSING)
+    path = next(problems.glob("CARTIM_001_035_003_2_RIIA_STEWART_4_FIL_0.json*"), None)
+    if path is None:
+        pytest.skip("CARTIM_035 STEWART_4 is not in the dev subset")
+    mpcc = load_nosbench(path)
+    first = solve(mpcc, method="active_set", look_ahead=0)
+    ahead = solve(mpcc, method="active_set")
+    scholtes = solve(mpcc, method="scholtes")
+    for result in (first, ahead, scholtes):
+        assert result.status == "solved", result.message
+    # Measured 14.00000 against 13.33335: far apart local minimisers.
+    assert first.f - ahead.f > 0.5
+    # One local minimiser, both NLPs solved to IPOPT's tolerance 1e-10.
+    assert abs(ahead.f - scholtes.f) <= 1e-8 * abs(scholtes.f)
+    one_more = len(ahead.nlp_stats) - len(first.nlp_stats)
+    assert one_more == 1
 
 
 def test_fallback_homotopies_are_built_only_when_reached() -> None:

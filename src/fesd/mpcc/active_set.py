@@ -120,6 +120,12 @@ class ActiveSetOptions:
         one (on NOSBENCH dev, DSCSP_020 took a branch 3% dearer). Such a
         point is kept, the homotopy goes on, and Phase I returns the best
         point it found.
+    look_ahead : int
+        NLPs the homotopy goes on for after a branch passed the gap test;
+        Phase I then returns the cheapest branch found. A later relaxed point
+        can head for a cheaper local minimiser: on NOSBENCH CARTIM_035
+        STEWART_4 the branch at residual 3e-4 gives 14.0 and the next Scholtes
+        NLP's branch 13.33. Not once half the time limit has passed.
     biactive_tol : float
         A pair is biactive when both of its sides are below this.
     lpec_rho : float
@@ -146,6 +152,7 @@ class ActiveSetOptions:
     resume_kappa: float | None = 0.5
     identify_below: float = 1e-3
     branch_gap: float = 1e-4
+    look_ahead: int = 1
     biactive_tol: float = 1e-8
     lpec_rho: float = 1e-1
     lpec_rho_min: float = 1e-6
@@ -176,6 +183,7 @@ class ActiveSetOptions:
         ):
             check_positive(name, getattr(self, name), finite=False)
         check_int("max_lpec", self.max_lpec, 0)
+        check_int("look_ahead", self.look_ahead, 0)
         check_int("retries_before_fallback", self.retries_before_fallback, 0)
         check_int("step_max_iter", self.step_max_iter, 1)
 
@@ -461,28 +469,40 @@ class ActiveSetSolver:
         found: list[tuple[float, np.ndarray]] = []
 
         tried: set[bytes] = set()
+        accepted = [0]  # branches that passed the gap test; then NLPs looked ahead
+        looked = [0]
+
+        def ahead_or_end() -> np.ndarray | None:
+            """None to go on relaxing; else Phase I's point, the cheapest found."""
+            if not accepted[0]:
+                return None  # no branch yet, or only dear ones: relax further
+            early = time.perf_counter() - t_start < 0.5 * time_limit
+            if looked[0] < opts.look_ahead and early:
+                looked[0] += 1
+                return None
+            return min(found, key=lambda c: c[0])[1]
 
         def identify(w_k: np.ndarray, _residual: float) -> np.ndarray | None:
             if time.perf_counter() - t_start > time_limit:
-                return None
+                return min(found, key=lambda c: c[0])[1] if accepted[0] else None
             mask = self.branch.branch_at(w_k, p)
             key = mask.tobytes()
             if key in tried:
                 # The same branch again: its BNLP (from a nearby point) failed
                 # or was dear already; relax further before trying another.
-                return None
+                return ahead_or_end()
             tried.add(key)
             w_b, ok = self._bnlp(w_k, p, mask, branch_stats)
             if not ok:
-                return None
+                return ahead_or_end()
             f_b = mpcc.objective_value(w_b, p)
             found.append((f_b, w_b))
             f_relaxed = mpcc.objective_value(w_k, p)
             # Relative, as NOSBENCH judges objectives: a floor of 1 would let a
             # branch 30 times dearer pass on a problem whose optimum is ~1e-5.
             if f_b <= f_relaxed + opts.branch_gap * abs(f_relaxed) + _GAP_FLOOR:
-                return w_b
-            return None  # likely the wrong branch: relax further, keep the point
+                accepted[0] += 1
+            return ahead_or_end()
 
         def conclude(run: MpccResult, last: bool) -> np.ndarray:
             """Phase I's point after a homotopy ``run`` (``last``: no relaxation follows)."""
