@@ -21,3 +21,19 @@ def nosbench_problems() -> Path | None:
             if d.is_dir() and any(d.glob("*.json*")):
                 return d
     return None
+
+
+def dev_problem(name: str):
+    """The dev subset's problem ``name`` as an `fesd.mpcc.Mpcc`; skips the test
+    when the subset, or that problem in it, is not there."""
+    import pytest
+
+    from fesd.mpcc import load_nosbench
+
+    problems = nosbench_problems()
+    if problems is None:
+        pytest.skip(MISSING)
+    path = next(problems.glob(f"{name}.json*"), None)
+    if path is None:
+        pytest.skip(f"{name} is not in the dev subset")
+    return load_nosbench(path)

@@ -176,17 +176,11 @@ def test_the_time_limit_holds_inside_a_long_nlp() -> None:
     solve within a second of it (the old limit was checked only between NLPs)."""
     import time
 
-    from nosbench_data import MISSING, nosbench_problems
+    from nosbench_data import dev_problem
 
-    from fesd.mpcc import load_nosbench, solve
+    from fesd.mpcc import solve
 
-    problems = nosbench_problems()
-    if not problems:
-        pytest.skip(MISSING)
-    path = next(problems.glob("DSCSP_001_020_003_1_RIIA_STEP_7_IEC_0.json*"), None)
-    if path is None:
-        pytest.skip("DSCSP_001_020_003_1_RIIA_STEP_7_IEC_0 is not in the dev subset")
-    mpcc = load_nosbench(path)
+    mpcc = dev_problem("DSCSP_001_020_003_1_RIIA_STEP_7_IEC_0")
     t0 = time.perf_counter()
     result = solve(mpcc, time_limit=3.0)
     elapsed = time.perf_counter() - t0
@@ -216,17 +210,9 @@ def test_a_branch_dearer_than_its_relaxed_point_does_not_end_phase_one(name: str
     the homotopy gives Scholtes' objective."""
     import math
 
-    from nosbench_data import MISSING, nosbench_problems
+    from nosbench_data import dev_problem
 
-    from fesd.mpcc import load_nosbench
-
-    problems = nosbench_problems()
-    if not problems:
-        pytest.skip(MISSING)
-    path = next(problems.glob(f"{name}.json*"), None)
-    if path is None:
-        pytest.skip(f"{name} is not in the dev subset")
-    mpcc = load_nosbench(path)
+    mpcc = dev_problem(name)
     first = solve(mpcc, method="active_set", branch_gap=math.inf, look_ahead=0)
     default = solve(mpcc, method="active_set", look_ahead=0)
     scholtes = solve(mpcc, method="scholtes")
@@ -486,18 +472,9 @@ def test_tfpob_step_3_is_solved_by_continuing_the_homotopy_that_gave_up() -> Non
     fallback from w0 did not find a feasible point within 60 s. Continued
     from the sigma = 0.1 NLP with its multipliers (sigma halved per step), the
     homotopy gets past 1e-2 and a branch NLP ends Phase I (measured 45-53 s)."""
-    from nosbench_data import MISSING, nosbench_problems
+    from nosbench_data import dev_problem
 
-    from fesd.mpcc import load_nosbench
-
-    problems = nosbench_problems()
-    if not problems:
-        pytest.skip(MISSING)
-    name = "TFPOB_001_001_005_2_RIIA_STEP_3_IEC_0"
-    path = next(problems.glob(f"{name}.json*"), None)
-    if path is None:
-        pytest.skip(f"{name} is not in the dev subset")
-    mpcc = load_nosbench(path)
+    mpcc = dev_problem("TFPOB_001_001_005_2_RIIA_STEP_3_IEC_0")
     # NOSBENCH's 60 s is the benchmark's business (measured 45-53 s); here a
     # slower or busier machine must not turn the route into a time-out.
     result = solve(mpcc, method="active_set", time_limit=180.0, max_cpu_time=180.0)
@@ -543,18 +520,9 @@ def test_timf1d_step_3_is_solved_by_the_grouped_fallback() -> None:
     checked on the MPCC itself, and against the twin: STEP_4 solved without
     the grouped fallback gives a point that meets STEP_3's constraints
     (measured: violation 3.6e-11, residual 0) at the same objective."""
-    from nosbench_data import MISSING, nosbench_problems
+    from nosbench_data import dev_problem
 
-    from fesd.mpcc import load_nosbench
-
-    problems = nosbench_problems()
-    if not problems:
-        pytest.skip(MISSING)
-    names = [f"TIMF1D_001_001_004_1_GL_STEP_{v}_ELC_0" for v in "34"]
-    paths = [next(problems.glob(f"{name}.json*"), None) for name in names]
-    if None in paths:
-        pytest.skip("TIMF1D_004 is not in the dev subset")
-    step_3, step_4 = (load_nosbench(p) for p in paths)
+    step_3, step_4 = (dev_problem(f"TIMF1D_001_001_004_1_GL_STEP_{v}_ELC_0") for v in "34")
     without = solve(step_3, method="active_set", fallback_relaxations=("scholtes_linf",))
     assert without.status != "solved"
     result = solve(step_3, method="active_set")
@@ -575,17 +543,9 @@ def test_phase_one_looks_one_nlp_past_an_accepted_branch() -> None:
     minimiser; the next Scholtes NLP heads for another one, whose branch costs
     13.3333. Plain Scholtes, run to comp_tol on its own, ends there too: the
     cheaper point is the Scholtes path's, not the look-ahead's invention."""
-    from nosbench_data import MISSING, nosbench_problems
+    from nosbench_data import dev_problem
 
-    from fesd.mpcc import load_nosbench
-
-    problems = nosbench_problems()
-    if not problems:
-        pytest.skip(MISSING)
-    path = next(problems.glob("CARTIM_001_035_003_2_RIIA_STEWART_4_FIL_0.json*"), None)
-    if path is None:
-        pytest.skip("CARTIM_035 STEWART_4 is not in the dev subset")
-    mpcc = load_nosbench(path)
+    mpcc = dev_problem("CARTIM_001_035_003_2_RIIA_STEWART_4_FIL_0")
     first = solve(mpcc, method="active_set", look_ahead=0)
     ahead = solve(mpcc, method="active_set")
     scholtes = solve(mpcc, method="scholtes")
