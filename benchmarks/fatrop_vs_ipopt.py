@@ -25,14 +25,12 @@ Printed per grid (6 control intervals times elements per interval):
 from __future__ import annotations
 
 import argparse
-import contextlib
-import os
-import sys
 import time
 
 import casadi as ca
 import numpy as np
 
+from fesd.mpcc.active_set import _quiet_stdout as quiet  # fatrop prints at print_level 0
 from fesd.ocp_examples import C_A, C_B, Q_TARGET, T_FINAL, U_MAX, V_MAX, X0
 from fesd.rk import tableau
 
@@ -147,24 +145,15 @@ class StageNlp:
         return w0
 
 
-@contextlib.contextmanager
-def quiet():
-    """fatrop prints a timing table even at print_level 0."""
-    sys.stdout.flush()
-    saved, null = os.dup(1), os.open(os.devnull, os.O_WRONLY)
-    os.dup2(null, 1)
-    try:
-        yield
-    finally:
-        os.dup2(saved, 1)
-        os.close(saved)
-        os.close(null)
-
-
 def solvers(problem: StageNlp, max_iter: int) -> dict[str, ca.Function]:
     equality = list(problem.lbg == problem.ubg)
-    ipopt = {"tol": TOL, "max_iter": max_iter, "print_level": 0, "sb": "yes"}
-    ipopt["mu_strategy"] = "adaptive"
+    ipopt = {
+        "tol": TOL,
+        "max_iter": max_iter,
+        "print_level": 0,
+        "sb": "yes",
+        "mu_strategy": "adaptive",
+    }
     fatrop = {"tol": TOL, "max_iter": max_iter, "print_level": 0}
     common = {"print_time": False}
     with quiet():

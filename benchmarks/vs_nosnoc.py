@@ -1097,10 +1097,11 @@ def ocp_notes(cases: list[dict[str, Any]]) -> list[str]:
         for r in c["rows"]
         if r.ref.get("max_dev_stage_boundaries") is not None
     ]
+    fesd_solver = default_solver()
     return notes_lines(
         [
-            f"fesd homotopy: {_fesd_homotopy(default_solver())}, then the finishing "
-            f"branch NLP (fesd.ocp.default_solver); IPOPT {dict(default_solver().ipopt_options)}.",
+            f"fesd homotopy: {_fesd_homotopy(fesd_solver)}, then the finishing "
+            f"branch NLP (fesd.ocp.default_solver); IPOPT {dict(fesd_solver.ipopt_options)}.",
             f"nosnoc homotopy: {_nosnoc_homotopy(ocp_first_raw(cases))}.",
             "Tolerance check of the reference: " + ("; ".join(check_lines) or "not run") + ".",
             "Max deviation of each package's own state at the control-interval boundaries "

@@ -469,22 +469,27 @@ class ActiveSetSolver:
         found: list[tuple[float, np.ndarray]] = []
 
         tried: set[bytes] = set()
-        accepted = [0]  # branches that passed the gap test; then NLPs looked ahead
-        looked = [0]
+        # Whether a branch passed the gap test, and the NLPs looked ahead since.
+        accepted, looked = False, 0
+
+        def cheapest() -> np.ndarray:
+            return min(found, key=lambda c: c[0])[1]
 
         def ahead_or_end() -> np.ndarray | None:
             """None to go on relaxing; else Phase I's point, the cheapest found."""
-            if not accepted[0]:
+            nonlocal looked
+            if not accepted:
                 return None  # no branch yet, or only dear ones: relax further
             early = time.perf_counter() - t_start < 0.5 * time_limit
-            if looked[0] < opts.look_ahead and early:
-                looked[0] += 1
+            if looked < opts.look_ahead and early:
+                looked += 1
                 return None
-            return min(found, key=lambda c: c[0])[1]
+            return cheapest()
 
         def identify(w_k: np.ndarray, _residual: float) -> np.ndarray | None:
+            nonlocal accepted
             if time.perf_counter() - t_start > time_limit:
-                return min(found, key=lambda c: c[0])[1] if accepted[0] else None
+                return cheapest() if accepted else None
             mask = self.branch.branch_at(w_k, p)
             key = mask.tobytes()
             if key in tried:
@@ -501,7 +506,7 @@ class ActiveSetSolver:
             # Relative, as NOSBENCH judges objectives: a floor of 1 would let a
             # branch 30 times dearer pass on a problem whose optimum is ~1e-5.
             if f_b <= f_relaxed + opts.branch_gap * abs(f_relaxed) + _GAP_FLOOR:
-                accepted[0] += 1
+                accepted = True
             return ahead_or_end()
 
         def conclude(run: MpccResult, last: bool) -> np.ndarray:
@@ -520,7 +525,7 @@ class ActiveSetSolver:
             if end is not None:
                 found.append((mpcc.objective_value(end, p), end))
             if found:
-                return min(found, key=lambda c: c[0])[1]
+                return cheapest()
             if last or run.comp_residual <= opts.identify_below:
                 # The feasibility LPEC has up to _MAX_BINARIES binaries (tens
                 # of seconds of MILP): worth it near a branch, or as the last
