@@ -17,7 +17,7 @@ from nosbench_data import MISSING, nosbench_problems
 import fesd
 from fesd import cli, ocp_examples
 from fesd.cli import SUBCOMMANDS, build_parser, main
-from fesd.simulate import SimulationOptions
+from fesd.simulation import SimulationOptions
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 

@@ -26,7 +26,7 @@ from fesd.plot import (
 )
 from fesd.results import COLLAPSED_RELATIVE
 from fesd.rk import lobatto_iiic
-from fesd.simulate import SimulationOptions
+from fesd.simulation import SimulationOptions
 from fesd.systems import system
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"

@@ -55,7 +55,7 @@ API_MODULES = (
     "fesd.reference",
     "fesd.systems",
     "fesd.ocp_examples",
-    "fesd.sensitivity",
+    "fesd.simulation.sensitivity",
     "fesd.lecture",
     "fesd.contact",
     "fesd.contact.reference",

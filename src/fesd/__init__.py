@@ -40,7 +40,7 @@ from fesd.mpcc import HomotopyOptions, HomotopySolver, Mpcc, MpccResult, load_no
 from fesd.progress import Progress, ProgressPrinter
 from fesd.results import OcpResult, Sensitivities, SimResult, StepStats
 from fesd.rk import ButcherTableau, tableau
-from fesd.simulate import SimulationOptions, Simulator, simulate
+from fesd.simulation import SimulationOptions, Simulator, simulate
 from fesd.status import Interrupted, Status
 
 __version__ = "0.1.0"

@@ -39,7 +39,7 @@ from fesd.progress import ProgressPrinter
 from fesd.reformulation import REFORMULATIONS
 from fesd.results import SAVE_FORMATS, SimResult
 from fesd.rk import SCHEMES
-from fesd.simulate import simulate
+from fesd.simulation import simulate
 from fesd.status import Interrupted, Status
 from fesd.systems import SYSTEMS, Benchmark
 

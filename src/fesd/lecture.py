@@ -39,7 +39,7 @@ from fesd.ocp_examples import (
 from fesd.reformulation import StewartReformulation
 from fesd.results import OcpResult, SimResult
 from fesd.rk import tableau
-from fesd.simulate import simulate
+from fesd.simulation import simulate
 
 __all__ = [
     "EXPERIMENTS",

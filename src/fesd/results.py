@@ -409,7 +409,7 @@ class Sensitivities:
     Exact derivatives of the discrete map (FESD or standard time stepping)
     with respect to the initial state ``x0`` and the model parameters ``p``,
     from the implicit function theorem on every step's branch system (see
-    `fesd.sensitivity`).
+    `fesd.simulation.sensitivity`).
 
     Attributes
     ----------

@@ -21,7 +21,7 @@ import numpy as np
 from fesd.contact.model import ContactModel
 from fesd.contact.time_freezing import TimeFreezing, TimeFreezingOptions
 from fesd.results import ACTIVE_THRESHOLD, COLLAPSED_RELATIVE, OcpResult, SimResult
-from fesd.simulate import simulate
+from fesd.simulation import simulate
 from fesd.status import Status
 
 __all__ = [

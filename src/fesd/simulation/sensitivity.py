@@ -38,7 +38,7 @@ from fesd.numeric import NumericFunction
 from fesd.results import Sensitivities
 
 if TYPE_CHECKING:  # the stepping loop owns the step problem; only its type is used here
-    from fesd.simulate import StepProblem
+    from fesd.simulation.step_problem import StepProblem
 
 __all__ = ["StepChain"]
 
