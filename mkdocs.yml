@@ -78,8 +78,8 @@ nav:
   - API reference:
       - api/fesd.md
       - api/fesd.model.md
-      - api/fesd.simulate.md
-      - api/fesd.ocp.md
+      - api/fesd.simulation.md
+      - api/fesd.optimal_control.md
       - api/fesd.results.md
       - api/fesd.status.md
       - api/fesd.progress.md
@@ -90,9 +90,9 @@ nav:
       - api/fesd.plot.md
       - api/fesd.reference.md
       - api/fesd.systems.md
-      - api/fesd.ocp_examples.md
-      - api/fesd.sensitivity.md
-      - api/fesd.lecture.md
+      - api/fesd.gallery.ocp_examples.md
+      - api/fesd.simulation.sensitivity.md
+      - api/fesd.gallery.lecture.md
       - api/fesd.contact.md
       - api/fesd.contact.reference.md
       - api/fesd.contact.plot.md

@@ -6,7 +6,7 @@ the NLP in stage order: the variables of each stage after its state, and
 every stage's gap-closing rows ``x_{k+1} - F(x_k, stage variables) = 0`` before
 its path rows. fesd's transcription is not in that order (fatrop's structure
 detection rejects it), so this script builds the sliding-mode OCP of
-`fesd.ocp_examples` in that layout itself: Stewart's reformulation of both
+`fesd.gallery.ocp_examples` in that layout itself: Stewart's reformulation of both
 switching functions, Radau IIA, fixed equal steps (time stepping, the simplest
 relaxed MPCC of this family), Scholtes' ``theta_i lambda_i <= sigma`` at every
 stage; the control of an interval is carried as a state to its later elements.
@@ -30,8 +30,8 @@ import time
 import casadi as ca
 import numpy as np
 
+from fesd.gallery.ocp_examples import C_A, C_B, Q_TARGET, T_FINAL, U_MAX, V_MAX, X0
 from fesd.mpcc._quiet import quiet_stdout as quiet  # fatrop prints at print_level 0
-from fesd.ocp_examples import C_A, C_B, Q_TARGET, T_FINAL, U_MAX, V_MAX, X0
 from fesd.rk import tableau
 
 N_INTERVALS = 6

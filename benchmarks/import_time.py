@@ -43,7 +43,7 @@ LAZY = (
     "fesd.plot",
     "fesd.reference",
     "fesd.systems",
-    "fesd.ocp_examples",
+    "fesd.gallery.ocp_examples",
 )
 
 _TIMER = "import time; t = time.perf_counter(); import {module}; print(time.perf_counter() - t)"

@@ -33,9 +33,9 @@ from pathlib import Path
 import numpy as np
 
 import fesd
-from fesd import ocp_examples
+from fesd.gallery import ocp_examples
 from fesd.mpcc import HomotopySolver
-from fesd.ocp import _initial_guess, _Run
+from fesd.optimal_control import _initial_guess, _Run
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from vs_nosnoc import COMP_TOL, OCP_CASES, OcpCase, sliding_mode_ocp  # noqa: E402

@@ -1,6 +1,6 @@
 """How the cost of an FESD optimal control solve grows with the grid, by IPOPT's own timers.
 
-For each N the sliding-mode OCP of `fesd.ocp_examples` (Radau IIA, ``--n-stages`` stages,
+For each N the sliding-mode OCP of `fesd.gallery.ocp_examples` (Radau IIA, ``--n-stages`` stages,
 ``--n-elements`` elements per interval) is built and solved once in a fresh process with
 IPOPT's ``print_timing_statistics``. The script prints, per N:
 
@@ -30,7 +30,7 @@ import sys
 
 _CHILD = """
 import json, sys, time
-from fesd import ocp_examples
+from fesd.gallery import ocp_examples
 n, n_s, n_fe = map(int, sys.argv[1:4])
 ocp = ocp_examples.sliding_mode_ocp(
     n_intervals=n, n_elements=n_fe, scheme="radau_iia", n_stages=n_s

@@ -4,7 +4,7 @@ Simulates the spiral of fesd-method.md §8 (switch at t = 1, exact final
 state known) over a sweep of step sizes for several Runge–Kutta schemes,
 with FESD and with standard time stepping on the same grid, and prints the
 error at T, the switch-time error and the observed order (least-squares
-slope of log error over log h; `fesd.lecture.order_sweep`, which the
+slope of log error over log h; `fesd.gallery.lecture.order_sweep`, which the
 lecture's integration-order experiment shares). FESD should show the order of the
 underlying method; time stepping at most 1.
 
@@ -16,7 +16,7 @@ from __future__ import annotations
 import argparse
 
 import fesd
-from fesd.lecture import order_sweep
+from fesd.gallery.lecture import order_sweep
 
 SCHEMES = [
     ("radau_iia", 1),

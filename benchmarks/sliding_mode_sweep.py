@@ -1,6 +1,6 @@
 """Sliding-mode OCP: FESD against standard time stepping over N, n_s and elements.
 
-Solves the lecture's sliding-mode OCP (`fesd.ocp_examples.sliding_mode_ocp`) with
+Solves the lecture's sliding-mode OCP (`fesd.gallery.ocp_examples.sliding_mode_ocp`) with
 ``method="fesd"`` and ``method="time_stepping"`` over control intervals ``N``, Radau IIA
 stages ``n_s`` and finite elements per interval, and reports for each run:
 

@@ -2,8 +2,8 @@
 
 ``simulate``: the spiral, sliding and crossing systems of ``fesd.systems``, same IRK
 scheme, stages, elements and steps for both packages, errors against the exact solutions.
-``ocp``: the sliding-mode OCP of ``fesd.ocp_examples`` on two grids, both packages'
-optimal controls judged by ``fesd.ocp_examples.reference_resimulate``.
+``ocp``: the sliding-mode OCP of ``fesd.gallery.ocp_examples`` on two grids, both packages'
+optimal controls judged by ``fesd.gallery.ocp_examples.reference_resimulate``.
 
 nosnoc_py 0.2.0 runs in its own interpreter (``NOSNOC_PYTHON`` or ``benchmarks/.nosnoc-venv``,
 made by the two commands in benchmarks/README.md) through ``nosnoc_runner.py``, whose spec
@@ -39,8 +39,8 @@ import numpy as np
 
 import fesd
 from fesd import DiscretizationOptions, HomotopyOptions, ocp_examples
-from fesd.ocp import default_solver
-from fesd.ocp_examples import C_A, C_B, Q_TARGET, T_FINAL, U_MAX, V_MAX, X0
+from fesd.gallery.ocp_examples import C_A, C_B, Q_TARGET, T_FINAL, U_MAX, V_MAX, X0
+from fesd.optimal_control import default_solver
 from fesd.systems import Benchmark, system
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -628,7 +628,7 @@ OCP_REPEATS = 3
 
 # ----------------------------------------------------------------------------- problem data
 
-# The problem as the package defines it (fesd.ocp_examples); the runner gets it as data.
+# The problem as the package defines it (fesd.gallery.ocp_examples); the runner gets it as data.
 N_INTERVALS = 6
 COMP_TOL = 1e-9
 
@@ -1121,7 +1121,8 @@ def ocp_notes(cases: list[dict[str, Any]]) -> list[str]:
     return notes_lines(
         [
             f"fesd homotopy: {_fesd_homotopy(fesd_solver)}, then the finishing "
-            f"branch NLP (fesd.ocp.default_solver); IPOPT {dict(fesd_solver.ipopt_options)}.",
+            "branch NLP (fesd.optimal_control.default_solver); "
+            f"IPOPT {dict(fesd_solver.ipopt_options)}.",
             f"nosnoc homotopy: {_nosnoc_homotopy(ocp_first_raw(cases))}.",
             "Tolerance check of the reference: " + ("; ".join(check_lines) or "not run") + ".",
             "Max deviation of each package's own state at the control-interval boundaries "
@@ -1141,7 +1142,7 @@ SWEEP_FAMILIES = (("A: n_s=2, 3 el.", 2, 3), ("B: n_s=3, 2 el.", 3, 2))
 _FESD_ONCE = """
 import json, sys, time
 t0 = time.perf_counter()
-from fesd import ocp_examples
+from fesd.gallery import ocp_examples
 t_import = time.perf_counter() - t0
 spec = json.loads(sys.argv[1])
 t1 = time.perf_counter()
@@ -1361,7 +1362,7 @@ def main(argv: list[str] | None = None) -> int:
         env = environment(python, ocp_first_raw(cases))
         print(ocp_report(env, cases, args))
         payload["reference"] = {
-            "integrator": "fesd.ocp_examples.reference_resimulate (event-driven DOP853)",
+            "integrator": "fesd.gallery.ocp_examples.reference_resimulate (event-driven DOP853)",
             "rtol": REF_TOL,
             "atol": REF_TOL,
             "check_tol": args.check_tol or None,

@@ -1,6 +1,6 @@
 """Model predictive control of the sliding-mode system, cold and warm re-solves.
 
-At every closed-loop step the sliding-mode OCP of `fesd.ocp_examples` (horizon
+At every closed-loop step the sliding-mode OCP of `fesd.gallery.ocp_examples` (horizon
 T = 4 in N = 6 control intervals, Radau IIA n_s = 2 with 3 elements each) is
 solved from the plant's current state; its first control is applied for one
 interval, T / N, and the plant is simulated by `fesd.simulate` (the exact
@@ -23,7 +23,7 @@ import time
 import numpy as np
 
 import fesd
-from fesd.ocp_examples import Q_TARGET, T_FINAL, X0, sliding_mode_ocp
+from fesd.gallery.ocp_examples import Q_TARGET, T_FINAL, X0, sliding_mode_ocp
 
 N_INTERVALS = 6
 GRID = {"n_elements": 3, "scheme": "radau_iia", "n_stages": 2}
@@ -72,7 +72,7 @@ def plot(cold: dict, warm: dict, path: str) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from fesd.ocp_examples import C_A, C_B
+    from fesd.gallery.ocp_examples import C_A, C_B
 
     dt = T_FINAL / N_INTERVALS
     fig, (ax_q, ax_u) = plt.subplots(1, 2, figsize=(11, 4.2), layout="constrained")

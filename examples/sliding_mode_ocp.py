@@ -21,7 +21,7 @@ Run:  python examples/sliding_mode_ocp.py [--plot sliding_mode_ocp.png]
 
 import argparse
 
-from fesd.ocp_examples import compare_sliding_mode, format_table, sliding_mode_plot_data
+from fesd.gallery.ocp_examples import compare_sliding_mode, format_table, sliding_mode_plot_data
 from fesd.plot import plot_ocp
 
 

@@ -18,7 +18,7 @@ import argparse
 
 import numpy as np
 
-from fesd.ocp_examples import (
+from fesd.gallery.ocp_examples import (
     V_STAR,
     X0_STAR,
     compare_stewart_anitescu,

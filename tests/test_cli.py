@@ -15,8 +15,9 @@ import pytest
 from nosbench_data import MISSING, nosbench_problems
 
 import fesd
-from fesd import cli, ocp_examples
+from fesd import cli
 from fesd.cli import SUBCOMMANDS, build_parser, main
+from fesd.gallery import ocp_examples
 from fesd.simulation import SimulationOptions
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"

@@ -23,7 +23,7 @@ from fesd.contact import (
     simulate_contact,
 )
 from fesd.contact.reference import contact_reference
-from fesd.ocp import FreeTime
+from fesd.optimal_control import FreeTime
 
 G = 9.81
 

@@ -100,7 +100,7 @@ def test_numpydoc_becomes_markdown() -> None:
 
 
 def test_signatures_show_annotations_and_defaults() -> None:
-    page = PAGES["api/fesd.simulate.md"]
+    page = PAGES["api/fesd.simulation.md"]
     assert "def simulate(\n    model: FilippovModel,\n    x0,\n" in page
     assert "    *,\n    u=None,\n" in page
     assert "    **options,\n) -> SimResult" in page

@@ -15,7 +15,7 @@ import pytest
 from scipy.optimize import brentq
 
 import fesd
-from fesd import ocp_examples
+from fesd.gallery import ocp_examples
 from fesd.reference import reference_solution
 from fesd.systems import sliding_exit
 

@@ -16,7 +16,7 @@ import fesd.mpcc
 HEAVY = (
     "scipy",
     "matplotlib",
-    "fesd.ocp",
+    "fesd.optimal_control",
     "fesd.mpcc.active_set",
     "fesd.mpcc.methods",
     "concurrent.futures",
@@ -41,14 +41,14 @@ def test_a_simulation_needs_no_scipy() -> None:
         "import sys, casadi as ca, fesd\n"
         "x = ca.SX.sym('x')\n"
         "r = fesd.simulate(fesd.FilippovModel(x, c=x, fields=[1.0, 3.0]), [-1.0], 1.0, 4)\n"
-        "print(r.status, *[m for m in ('scipy', 'fesd.ocp') if m in sys.modules])\n"
+        "print(r.status, *[m for m in ('scipy', 'fesd.optimal_control') if m in sys.modules])\n"
     )
     assert _run(code) == ["solved"]
 
 
 def test_lazy_names_resolve_to_their_definitions() -> None:
     from fesd.mpcc import active_set, methods
-    from fesd.ocp import Constraint, Cost, FreeTime, Ocp, OcpOptions
+    from fesd.optimal_control import Constraint, Cost, FreeTime, Ocp, OcpOptions
 
     assert (fesd.Ocp, fesd.OcpOptions, fesd.Constraint, fesd.Cost, fesd.FreeTime) == (
         Ocp,

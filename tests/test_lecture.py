@@ -16,7 +16,7 @@ import pytest
 
 from fesd import lecture
 from fesd.cli import main
-from fesd.ocp_examples import stewart_anitescu_value
+from fesd.gallery.ocp_examples import stewart_anitescu_value
 
 
 @pytest.fixture(scope="module")

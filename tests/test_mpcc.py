@@ -303,7 +303,7 @@ def test_branch_at_fixes_a_shared_variable_once() -> None:
 def test_branch_nlps_of_the_stewart_anitescu_ocp_are_not_overconstrained(capfd) -> None:
     """The branch NLP fixes no more variables than its equations leave free: CasADi
     warns 'NLP is overconstrained' when a branch fixes shared multipliers twice."""
-    from fesd.ocp_examples import stewart_anitescu_ocp
+    from fesd.gallery.ocp_examples import stewart_anitescu_ocp
 
     ocp = stewart_anitescu_ocp()
     for guess in (-2.0, -1.6, -1.0):

@@ -17,9 +17,9 @@ import pytest
 from scipy.linalg import expm
 
 import fesd
-from fesd import ocp_examples
 from fesd.cli import main
 from fesd.discretization.options import LOBATTO_IIIC_LIMITATION
+from fesd.gallery import ocp_examples
 from fesd.model import FiniteCheck
 from fesd.plot import plot_simulation
 from fesd.rk import tableau

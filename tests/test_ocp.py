@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import fesd
-from fesd import ocp_examples
+from fesd.gallery import ocp_examples
 from fesd.reference import ReferenceSolution, reference_solution
 from fesd.reformulation import REFORMULATIONS
 
@@ -55,7 +55,7 @@ def test_given_ipopt_options_keep_the_tuned_barrier_settings() -> None:
     plain = ocp.solve(x_guess=[-1.0], solver=fesd.mpcc.HomotopyOptions())
     assert [s.iterations for s in plain.nlp_stats] != [s.iterations for s in tuned.nlp_stats]
     # default_solver() is what a solve without solver= runs (the benchmarks print it).
-    default = ocp.solve(x_guess=[-1.0], solver=fesd.ocp.default_solver())
+    default = ocp.solve(x_guess=[-1.0], solver=fesd.optimal_control.default_solver())
     assert [s.iterations for s in default.nlp_stats] == [s.iterations for s in tuned.nlp_stats]
     assert default.cost == tuned.cost
 
@@ -137,7 +137,7 @@ def test_sliding_mode_time_stepping_is_far_worse(sliding_mode_solutions) -> None
     assert ts_error >= 100 * fesd_error
 
 
-# -- the flagship comparison (fesd.ocp_examples), judged by the reference -----------
+# -- the flagship comparison (fesd.gallery.ocp_examples), judged by the reference -----------
 
 
 @pytest.fixture(scope="module")
@@ -647,7 +647,7 @@ def test_contradicting_initial_conditions_are_named() -> None:
     result = _failed_block(lambda o, q, v: o.at_t0(q) == 1.0)  # and at_t0(x) == [0, 0]
     assert result.status == "failed"
     assert result.message.startswith(_first_failure(result))
-    assert result.nlp_stats[0].sigma == fesd.ocp.default_solver().sigma_0
+    assert result.nlp_stats[0].sigma == fesd.optimal_control.default_solver().sigma_0
     # Both equalities on q(0), each violated by the distance of the returned q(0).
     q0 = result.x[0, 0]
     assert 1e-3 < q0 < 1 - 1e-3

@@ -17,7 +17,8 @@ import pytest
 from matplotlib.colors import to_rgba
 from matplotlib.figure import Figure
 
-from fesd import ocp_examples, simulate
+from fesd import simulate
+from fesd.gallery import ocp_examples
 from fesd.plot import (
     plot_ocp,
     plot_phase_plane,

@@ -18,7 +18,7 @@ import pytest
 from matplotlib.colors import to_rgba
 
 import fesd
-from fesd import ocp_examples
+from fesd.gallery import ocp_examples
 from fesd.plot import plot_ocp, plot_phase_plane, plot_simulation
 from fesd.systems import system
 

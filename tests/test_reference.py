@@ -21,8 +21,8 @@ import pytest
 from scipy.optimize import brentq
 
 from fesd import reference
+from fesd.gallery.ocp_examples import C_A, C_B, EVENT_CONTROLS, sliding_mode_model
 from fesd.model import FilippovModel
-from fesd.ocp_examples import C_A, C_B, EVENT_CONTROLS, sliding_mode_model
 from fesd.reference import ReferenceEvent, reference_solution
 from fesd.systems import IRMA_GAMMA, IRMA_THRESHOLDS, IRMA_X0, irma
 

@@ -14,7 +14,7 @@ import pytest
 
 import fesd
 from fesd.cli import main
-from fesd.ocp_examples import SA_GUESSES, stewart_anitescu_ocp
+from fesd.gallery.ocp_examples import SA_GUESSES, stewart_anitescu_ocp
 from fesd.systems import crossing, spiral
 
 

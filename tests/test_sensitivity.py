@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 import fesd
-from fesd.ocp_examples import EVENT_CONTROLS, X0, sliding_mode_model
+from fesd.gallery.ocp_examples import EVENT_CONTROLS, X0, sliding_mode_model
 from fesd.systems import sliding, sliding_exit, spiral
 
 

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import fesd
-from fesd.lecture import order_sweep
+from fesd.gallery.lecture import order_sweep
 from fesd.systems import crossing, sliding, spiral
 
 

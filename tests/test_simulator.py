@@ -293,7 +293,7 @@ def test_batch_progress_counts_runs() -> None:
 
 
 def test_ocp_progress_reports_every_nlp() -> None:
-    from fesd.ocp_examples import stewart_anitescu_ocp
+    from fesd.gallery.ocp_examples import stewart_anitescu_ocp
 
     ocp = stewart_anitescu_ocp(n_elements=10)
     reports: list[fesd.Progress] = []

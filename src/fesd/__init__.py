@@ -2,7 +2,7 @@
 
 Simulation and optimal control of Filippov systems with the FESD method.
 The modules `fesd.plot` (Matplotlib), `fesd.reference`, `fesd.systems`,
-`fesd.ocp_examples` and `fesd.ocp` (with `Ocp`, `OcpOptions`, `Constraint`,
+`fesd.gallery` and `fesd.optimal_control` (with `Ocp`, `OcpOptions`, `Constraint`,
 `Cost`, `FreeTime`) are loaded on first access, as are SciPy and the
 active-set MPCC method, so ``import fesd`` stays fast and imports neither
 SciPy nor Matplotlib; ``fesd.plot.plot_ocp(...)`` and ``fesd.Ocp(...)``
@@ -76,9 +76,18 @@ __all__ = [
 
 #: Submodules imported on first attribute access (PEP 562): Matplotlib and
 #: SciPy's integrators are only loaded when a user reaches for them.
-LAZY_SUBMODULES = ("contact", "ocp", "ocp_examples", "plot", "reference", "systems")
+LAZY_SUBMODULES = (
+    "contact",
+    "gallery",
+    "optimal_control",
+    "plot",
+    "reference",
+    "systems",
+)
 #: Top-level names loaded on first access, by the submodule that defines them.
-LAZY_NAMES = {name: "ocp" for name in ("Constraint", "Cost", "FreeTime", "Ocp", "OcpOptions")}
+LAZY_NAMES = {
+    name: "optimal_control" for name in ("Constraint", "Cost", "FreeTime", "Ocp", "OcpOptions")
+}
 
 
 def __getattr__(name: str) -> object:

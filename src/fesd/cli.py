@@ -28,12 +28,13 @@ from pathlib import Path
 
 import numpy as np
 
-from fesd import __version__, ocp_examples
+from fesd import __version__
 from fesd.discretization.options import (
     CROSS_COMP_MODES,
     STEP_EQUILIBRATION_MODES,
     DiscretizationOptions,
 )
+from fesd.gallery import ocp_examples
 from fesd.mpcc import DEFAULT_METHOD, METHODS, HomotopyOptions
 from fesd.progress import ProgressPrinter
 from fesd.reformulation import REFORMULATIONS
@@ -599,7 +600,7 @@ def _stewart_anitescu_plot_title(cfg: dict[str, object], data: dict, rows: list[
 
 @dataclass(frozen=True)
 class OcpProblem:
-    """A built-in problem of ``fesd ocp``: the `fesd.ocp_examples` functions it runs.
+    """A built-in problem of ``fesd ocp``: the `fesd.gallery.ocp_examples` functions it runs.
 
     Parameters
     ----------
@@ -938,7 +939,7 @@ def _run_mpcc(args: argparse.Namespace) -> int:
 
 
 def _add_lecture_arguments(parser: argparse.ArgumentParser) -> None:
-    from fesd.lecture import EXPERIMENTS
+    from fesd.gallery.lecture import EXPERIMENTS
 
     parser.add_argument(
         "name",
@@ -956,7 +957,7 @@ def _add_lecture_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _run_lecture(args: argparse.Namespace) -> int:
-    from fesd.lecture import EXPERIMENTS, run
+    from fesd.gallery.lecture import EXPERIMENTS, run
 
     names = list(EXPERIMENTS) if args.name == "all" else [args.name]
     if args.out.exists() and not args.out.is_dir():

@@ -1159,7 +1159,7 @@ def plot_ocp(
     references : mapping of str to ReferenceSolution, optional
         For some names of ``results``: the trajectory of that method's
         optimal controls in an independent integration
-        (`fesd.ocp_examples.reference_resimulate`).
+        (`fesd.gallery.ocp_examples.reference_resimulate`).
     model : FilippovModel, optional
         The model: needed to say which switching function changed.
     targets : mapping of int to float, optional
@@ -1196,7 +1196,7 @@ def plot_ocp(
 
     Examples
     --------
-    >>> from fesd.ocp_examples import compare_sliding_mode, sliding_mode_plot_data
+    >>> from fesd.gallery.ocp_examples import compare_sliding_mode, sliding_mode_plot_data
     >>> rows = compare_sliding_mode()  # doctest: +SKIP
     >>> fig = plot_ocp(**sliding_mode_plot_data(rows), path="sm.png")  # doctest: +SKIP
     """

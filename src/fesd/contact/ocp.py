@@ -37,16 +37,16 @@ from fesd.contact.model import ContactModel
 from fesd.contact.simulate import ContactPhase, Impact, contact_events, phases_of
 from fesd.contact.time_freezing import TimeFreezing, TimeFreezingOptions
 from fesd.model import as_column
-from fesd.ocp import (
+from fesd.optimal_control import (
     Constraint,
     Cost,
     CostTerm,
+    Evaluated,
     FreeTime,
     Ocp,
-    _as_cost,
-    _Evaluated,
-    _parse_comparison,
-    _term,
+    as_cost,
+    parse_comparison,
+    term_of,
 )
 from fesd.results import OcpResult
 from fesd.status import Status
@@ -228,21 +228,21 @@ class ContactOcp:
 
     def integral(self, expr) -> Cost:
         """``int_0^T expr(q, v, u, p) dt`` over physical time."""
-        return _term("integral", self._check_expr(expr, "integral", allow_t=False))
+        return term_of("integral", self._check_expr(expr, "integral", allow_t=False))
 
-    def at_t0(self, expr) -> _Evaluated:
+    def at_t0(self, expr) -> Evaluated:
         """An expression in ``q, v, u, p`` evaluated at ``t = 0``."""
-        return _Evaluated(self._check_expr(expr, "at_t0", allow_t=True), "t0")
+        return Evaluated(self._check_expr(expr, "at_t0", allow_t=True), "t0")
 
-    def at_tf(self, expr) -> _Evaluated:
+    def at_tf(self, expr) -> Evaluated:
         """An expression in ``q, v, u, p, t`` and ``T`` evaluated at ``t = T``."""
-        return _Evaluated(self._check_expr(expr, "at_tf", allow_t=True), "tf")
+        return Evaluated(self._check_expr(expr, "at_tf", allow_t=True), "tf")
 
     def bounded(self, lb, expr, ub) -> Constraint:
         """``lb <= expr <= ub``: a path constraint (at the control-interval
         boundaries), or at t0/tf for ``at_t0/at_tf(...)``."""
         where = "path"
-        if isinstance(expr, _Evaluated):
+        if isinstance(expr, Evaluated):
             where, expr = expr.where, expr.expr
         else:
             expr = self._check_expr(expr, "bounded", allow_t=True)
@@ -258,14 +258,14 @@ class ContactOcp:
         """Set the objective: ``integral(...)``, ``at_t0/at_tf(...)``, ``T``,
         parameters and numbers combined by ``+ - * / **`` (as `fesd.Ocp.minimize`)."""
         # Expressions outside the terms are checked by fesd.Ocp at build.
-        self._cost = _as_cost(cost)
+        self._cost = as_cost(cost)
         self._built = None
 
     def subject_to(self, constraint: Constraint | ca.SX) -> None:
         """Add a constraint: ``bounded(...)``, ``at_t0/at_tf(...) == / <= / >= value``
         or a CasADi comparison of path expressions."""
         if isinstance(constraint, ca.SX):
-            constraint = _parse_comparison(self._check_expr(constraint, "constraint", True))
+            constraint = parse_comparison(self._check_expr(constraint, "constraint", True))
         if not isinstance(constraint, Constraint):
             raise ValueError(
                 f"constraint: expected a Constraint or a CasADi comparison, got {constraint!r}"

@@ -16,7 +16,7 @@ from fesd.mpcc.homotopy import (
     NlpSolveStats,
     PhaseStats,
 )
-from fesd.mpcc.polish import (
+from fesd.mpcc.branch import (
     BranchDerivative,
     BranchNewton,
     BranchNlp,

@@ -5,10 +5,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-
 from fesd._validate import check_bool, check_int, check_positive
-
-
 
 #: Values of `SimulationOptions.step_solver`.
 STEP_SOLVERS = ("auto", "compiled", "function", "python")
@@ -80,4 +77,3 @@ class SimulationOptions:
             check_positive(name, getattr(self, name), finite=False)
         check_int("newton_max_iter", self.newton_max_iter, 1)
         check_int("max_step_splits", self.max_step_splits, 0)
-

@@ -17,13 +17,11 @@ from fesd.mpcc import HomotopyOptions
 from fesd.progress import ProgressArg, reporter
 from fesd.reformulation import ReformulationFactory, StewartReformulation
 from fesd.results import SimResult
-from fesd.simulation.sensitivity import StepChain
 from fesd.simulation import batch
 from fesd.simulation.options import SimulationOptions
+from fesd.simulation.sensitivity import StepChain
 from fesd.simulation.step_problem import StepSpec
 from fesd.simulation.stepping import run_steps
-
-
 
 
 def _check_horizon(t_final, n_steps) -> int:
@@ -404,5 +402,3 @@ def _merge(obj, cls, overrides: dict, name: str):
         raise ValueError(f"{name}: expected a {cls.__name__}, got {type(obj).__name__}")
     base = obj if obj is not None else cls()
     return replace(base, **overrides) if overrides else base
-
-

@@ -38,7 +38,6 @@ from fesd.reformulation import ReformulationFactory, StewartReformulation, refor
 from fesd.results import ACTIVE_THRESHOLD
 from fesd.simulation.options import COMPILE_AFTER, SimulationOptions
 
-
 #: What a step's exit conditions need to know of the previous step's last
 #: element (fields of `BoundaryPoint`).
 BEFORE = ("side_end", "side_sum", "point_sum")
@@ -46,7 +45,6 @@ BEFORE = ("side_end", "side_sum", "point_sum")
 REPORTED = ("theta", "lam", "mu")
 #: Starting value of the multipliers of regions a switch guess makes inactive.
 _INACTIVE_FLOOR = 1e-6
-
 
 
 #: With ``step_solver="auto"``: calls of a one-call solve before the disk cache
@@ -136,8 +134,6 @@ class _SwitchCandidate:
     h: np.ndarray
     boundary: int
     sets: list[frozenset[int]]
-
-
 
 
 class StepProblem:
@@ -739,7 +735,6 @@ def shared_step_problem(
             if not per_model[oldest]:
                 del per_model[oldest]
     return problem
-
 
 
 @dataclass(frozen=True, eq=False)

@@ -13,8 +13,8 @@ from fesd.mpcc import branch_by_trend
 from fesd.progress import Progress
 from fesd.results import SimResult, StepStats, active_sets, switch_times_of
 from fesd.simulation.sensitivity import StepChain
-from fesd.status import Interrupted, Status
 from fesd.simulation.step_problem import BEFORE, StepProblem
+from fesd.status import Interrupted, Status
 
 
 def run_steps(

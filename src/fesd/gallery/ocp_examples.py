@@ -28,7 +28,7 @@ import casadi as ca
 import numpy as np
 
 from fesd.model import FilippovModel
-from fesd.ocp import METHODS, Ocp
+from fesd.optimal_control import METHODS, Ocp
 from fesd.progress import Progress, ProgressArg, reporter
 from fesd.reference import ReferenceSolution, reference_solution
 from fesd.results import OcpResult

@@ -9,7 +9,7 @@ wrote. Their defaults are the lecture's settings; smaller arguments give the
 fast variants the tests run. `docs/lecture.md` shows every figure.
 
 Exact references are used wherever they exist: the closed-form value
-function of the Stewart–Anitescu problem (`fesd.ocp_examples`), the exact
+function of the Stewart–Anitescu problem (`fesd.gallery.ocp_examples`), the exact
 spiral solution (`fesd.systems`), a closed form for the order-loss example,
 and the independent event-driven integrator `fesd.reference` for optimal
 controls. Nothing here is imported by the rest of fesd.
@@ -26,8 +26,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from fesd.model import FilippovModel
-from fesd.ocp_examples import (
+from fesd.gallery.ocp_examples import (
     SA_T_FINAL,
     SA_X_TARGET,
     V_STAR,
@@ -36,6 +35,7 @@ from fesd.ocp_examples import (
     stewart_anitescu_ocp,
     stewart_anitescu_value,
 )
+from fesd.model import FilippovModel
 from fesd.reformulation import StewartReformulation
 from fesd.results import OcpResult, SimResult
 from fesd.rk import tableau
@@ -157,7 +157,7 @@ def count_local_minima(values: np.ndarray) -> int:
 
 
 def stewart_anitescu_dvalue(x0: float) -> float:
-    """``dV/dx0`` of `fesd.ocp_examples.stewart_anitescu_value` (closed form)."""
+    """``dV/dx0`` of `fesd.gallery.ocp_examples.stewart_anitescu_value` (closed form)."""
     if not -6.0 <= x0 < 0.0:
         raise ValueError(f"x0: expected a value in [-6, 0), got {x0!r}")
     return -(x0**2) / 3.0 + (2.0 + x0 / 3.0) ** 2 / 3.0 + 2.0 * (1.0 + x0) / 9.0
@@ -890,8 +890,8 @@ def step_equilibration(
     optimiser sets them at will; with it the grid is equidistant between
     switches (``eta > 0``) and jumps only where ``eta = 0``.
     """
-    from fesd.ocp_examples import T_FINAL, X0, reference_resimulate, sliding_mode_ocp
-    from fesd.ocp_examples import terminal_error as sliding_terminal_error
+    from fesd.gallery.ocp_examples import T_FINAL, X0, reference_resimulate, sliding_mode_ocp
+    from fesd.gallery.ocp_examples import terminal_error as sliding_terminal_error
 
     name, title = "step-equilibration", "Step equilibration on the sliding-mode OCP (FESD)"
     modes = {"exact": "exact step equilibration", "none": "without step equilibration"}
@@ -1229,13 +1229,13 @@ def ocp_benchmark(
     """The sliding-mode OCP with FESD and standard time stepping over ``n_s`` and elements.
 
     Every optimal control is applied to the independent reference
-    integrator (`fesd.ocp_examples.compare_sliding_mode`); its terminal
+    integrator (`fesd.gallery.ocp_examples.compare_sliding_mode`); its terminal
     error ``max |q(4) - q_target|`` is plotted against the CPU time of the
     solve and against the number of stage points. The ratio of the two
     methods' best errors within the same CPU budget is reported at the
     largest budget both reach.
     """
-    from fesd.ocp_examples import ROUNDING_LEVEL, compare_sliding_mode
+    from fesd.gallery.ocp_examples import ROUNDING_LEVEL, compare_sliding_mode
 
     name, title = "ocp-benchmark", "Sliding-mode OCP: FESD against time stepping (Radau IIA)"
     rows = []
