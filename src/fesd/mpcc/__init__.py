@@ -8,14 +8,6 @@ and ``import fesd`` stays fast.
 
 import importlib
 
-from fesd.mpcc.homotopy import (
-    HomotopyOptions,
-    HomotopySolver,
-    HomotopyState,
-    MpccResult,
-    NlpSolveStats,
-    PhaseStats,
-)
 from fesd.mpcc.branch import (
     BranchDerivative,
     BranchNewton,
@@ -26,6 +18,14 @@ from fesd.mpcc.branch import (
     branch_of,
     separable_support,
     side_floors,
+)
+from fesd.mpcc.homotopy import (
+    HomotopyOptions,
+    HomotopySolver,
+    HomotopyState,
+    MpccResult,
+    NlpSolveStats,
+    PhaseStats,
 )
 from fesd.mpcc.problem import Mpcc, example_mpcc, load_nosbench, save_nosbench
 from fesd.mpcc.relaxations import RELAXATIONS, relax

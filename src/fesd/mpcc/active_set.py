@@ -47,9 +47,9 @@ import numpy as np
 
 from fesd._validate import check_fraction, check_int, check_positive
 from fesd.mpcc._quiet import quiet_stdout as _quiet_stdout
+from fesd.mpcc.branch import BranchNlp, branch_of
 from fesd.mpcc.homotopy import HomotopyOptions, HomotopySolver, MpccResult, PhaseStats
 from fesd.mpcc.infeasibility import ViolationLpec, ViolationNlp, dive, minimise_violation
-from fesd.mpcc.branch import BranchNlp, branch_of
 from fesd.mpcc.problem import Mpcc
 from fesd.mpcc.relaxations import RELAXATIONS, grouped_pairs
 from fesd.numeric import NumericFunction
