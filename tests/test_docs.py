@@ -55,8 +55,11 @@ def test_the_top_level_page_links_every_name_to_an_existing_anchor() -> None:
 
 def test_every_fesd_module_with_public_names_has_a_page() -> None:
     # Modules users reach: the package's own and the lazily loaded ones.
-    public = {"fesd", *(f"fesd.{name}" for name in fesd.LAZY_SUBMODULES)}
-    public |= {f"fesd.{n}" for n in ("model", "simulate", "ocp", "results", "mpcc", "rk")}
+    # The gallery is a folder of modules, each with its page.
+    public = {"fesd", *(f"fesd.{name}" for name in fesd.LAZY_SUBMODULES if name != "gallery")}
+    public |= {"fesd.gallery.ocp_examples", "fesd.gallery.lecture"}
+    public |= {f"fesd.{n}" for n in ("model", "simulation", "optimal_control", "results", "mpcc")}
+    public |= {"fesd.rk"}
     assert public <= set(hook.API_MODULES)
 
 

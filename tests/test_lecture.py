@@ -14,8 +14,8 @@ import math
 import numpy as np
 import pytest
 
-from fesd import lecture
 from fesd.cli import main
+from fesd.gallery import lecture
 from fesd.gallery.ocp_examples import stewart_anitescu_value
 
 
