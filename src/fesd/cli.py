@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from fesd import __version__
-from fesd.discretization.options import (
+from fesd.discretization import (
     CROSS_COMP_MODES,
     STEP_EQUILIBRATION_MODES,
     DiscretizationOptions,

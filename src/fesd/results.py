@@ -15,7 +15,7 @@ import casadi as ca
 import numpy as np
 
 from fesd._validate import is_number, symbol_ids
-from fesd.mpcc.homotopy import NlpSolveStats
+from fesd.mpcc import NlpSolveStats
 
 if TYPE_CHECKING:
     from pathlib import Path

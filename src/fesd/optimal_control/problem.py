@@ -32,8 +32,8 @@ from fesd._validate import (
 )
 from fesd.discretization import (
     DiscretizationOptions,
+    split_options,
 )
-from fesd.discretization.options import split_options
 from fesd.model import FilippovModel, as_column
 from fesd.mpcc import HomotopyOptions
 from fesd.optimal_control.options import OCP_IPOPT, FreeTime, OcpOptions, default_solver

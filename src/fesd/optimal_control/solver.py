@@ -10,7 +10,7 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
-from fesd.discretization.options import LOBATTO_IIIC_LIMITATION
+from fesd.discretization import LOBATTO_IIIC_LIMITATION
 from fesd.mpcc import BranchNlp, HomotopyOptions, HomotopySolver, NlpSolveStats
 from fesd.optimal_control.options import FreeTime
 from fesd.optimal_control.transcription import (

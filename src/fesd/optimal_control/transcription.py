@@ -13,13 +13,16 @@ from fesd._validate import (
     symbol_id,
 )
 from fesd.discretization import (
+    BRANCH,
+    EXACT,
+    HOMOTOPY,
+    MAIN,
     BoundaryPoint,
     Interval,
     ProblemBuilder,
+    add_point_variables,
     build_interval,
 )
-from fesd.discretization.builder import BRANCH, EXACT, HOMOTOPY, MAIN
-from fesd.discretization.element import add_point_variables
 from fesd.model import FiniteCheck
 from fesd.mpcc import Mpcc
 from fesd.numeric import NumericFunction

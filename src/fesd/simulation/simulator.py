@@ -10,8 +10,8 @@ import numpy as np
 from fesd._validate import as_vector, check_int, check_positive
 from fesd.discretization import (
     DiscretizationOptions,
+    split_options,
 )
-from fesd.discretization.options import split_options
 from fesd.model import FilippovModel
 from fesd.mpcc import HomotopyOptions
 from fesd.progress import ProgressArg, reporter

@@ -24,13 +24,16 @@ import numpy as np
 
 from fesd import codegen
 from fesd.discretization import (
+    BRANCH,
+    EXACT,
+    HOMOTOPY,
+    MAIN,
     BoundaryPoint,
     DiscretizationOptions,
     Interval,
     ProblemBuilder,
     build_interval,
 )
-from fesd.discretization.builder import BRANCH, EXACT, HOMOTOPY, MAIN
 from fesd.model import FilippovModel, FiniteCheck
 from fesd.mpcc import BranchNewton, HomotopyOptions, HomotopySolver, Mpcc
 from fesd.numeric import NumericFunction

@@ -8,7 +8,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from fesd.discretization.options import LOBATTO_IIIC_LIMITATION
+from fesd.discretization import LOBATTO_IIIC_LIMITATION
 from fesd.mpcc import branch_by_trend
 from fesd.progress import Progress
 from fesd.results import SimResult, StepStats, active_sets, switch_times_of
