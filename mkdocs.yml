@@ -63,6 +63,7 @@ nav:
       - Impacts and friction (time-freezing): guide/contact.md
       - Exits from sliding modes: sliding-exits.md
   - The lecture's experiments: lecture.md
+  - Architecture: architecture.md
   - Examples:
       - examples/index.md
       - examples/friction_block_simulation.md
