@@ -3,10 +3,10 @@
 Simulation and optimal control of Filippov systems with the FESD method.
 The modules `fesd.plot` (Matplotlib), `fesd.reference`, `fesd.systems`,
 `fesd.gallery` and `fesd.optimal_control` (with `Ocp`, `OcpOptions`, `Constraint`,
-`Cost`, `FreeTime`) are loaded on first access, as are SciPy and the
-active-set MPCC method, so ``import fesd`` stays fast and imports neither
-SciPy nor Matplotlib; ``fesd.plot.plot_ocp(...)`` and ``fesd.Ocp(...)``
-work after ``import fesd``.
+`Cost`, `FreeTime` and the methods `Fesd`, `TimeStepping`, `Smoothing`) are
+loaded on first access, as are SciPy and the active-set MPCC method, so
+``import fesd`` stays fast and imports neither SciPy nor Matplotlib;
+``fesd.plot.plot_ocp(...)`` and ``fesd.Ocp(...)`` work after ``import fesd``.
 
 References
 ----------
@@ -51,6 +51,7 @@ __all__ = [
     "Cost",
     "FreeTime",
     "DiscretizationOptions",
+    "Fesd",
     "FilippovModel",
     "FilippovSubsystem",
     "HomotopyOptions",
@@ -67,8 +68,10 @@ __all__ = [
     "SimResult",
     "SimulationOptions",
     "Simulator",
+    "Smoothing",
     "Status",
     "StepStats",
+    "TimeStepping",
     "load_nosbench",
     "simulate",
     "tableau",
@@ -86,7 +89,17 @@ LAZY_SUBMODULES = (
 )
 #: Top-level names loaded on first access, by the submodule that defines them.
 LAZY_NAMES = {
-    name: "optimal_control" for name in ("Constraint", "Cost", "FreeTime", "Ocp", "OcpOptions")
+    name: "optimal_control"
+    for name in (
+        "Constraint",
+        "Cost",
+        "Fesd",
+        "FreeTime",
+        "Ocp",
+        "OcpOptions",
+        "Smoothing",
+        "TimeStepping",
+    )
 }
 
 

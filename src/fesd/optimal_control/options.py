@@ -8,14 +8,12 @@ from dataclasses import dataclass
 
 from fesd._validate import (
     check_bool,
-    check_choice,
     check_number,
-    check_positive,
 )
 from fesd.mpcc import HomotopyOptions
+from fesd.optimal_control.methods import METHODS, Fesd, OcpMethod, Smoothing, as_method
 
-#: ``"fesd"``, ``"time_stepping"`` (standard, fixed h) or ``"smoothing"`` (tanh baseline).
-METHODS = ("fesd", "time_stepping", "smoothing")
+__all__ = ["METHODS", "OCP_IPOPT", "FreeTime", "OcpOptions", "default_solver"]
 
 
 # Adaptive barrier updates and a moderate warm start (primal and dual) of
@@ -77,10 +75,15 @@ class OcpOptions:
 
     Parameters
     ----------
-    method : str
-        One of `METHODS`.
-    smoothing_sigmas : tuple of float
-        Continuation of the smoothing parameter (``method="smoothing"``).
+    method : OcpMethod or str
+        The transcription: `Fesd()` (default), `TimeStepping()` or
+        `Smoothing(sigmas=...)`, or one of their names `METHODS` (stored as
+        the object).
+    smoothing_sigmas : sequence of float, optional
+        The continuation of the smoothing parameter for the name
+        ``method="smoothing"`` (default: `Smoothing`'s); only with that
+        method. Stored in the method (``method.sigmas``), this field then reads
+        None.
     polish : bool
         Finish the homotopy by the branch NLP of its active set (exact
         complementarity and exact step equilibration).
@@ -92,19 +95,28 @@ class OcpOptions:
         control interval boundaries.
     """
 
-    method: str = "fesd"
-    smoothing_sigmas: tuple[float, ...] = (1e-1, 1e-2, 1e-3)
+    # A name is accepted too, and stored as its object (__post_init__).
+    method: OcpMethod = Fesd()
+    smoothing_sigmas: tuple[float, ...] | None = None
     polish: bool = True
     polish_below: float = 1e-2
     constraints_everywhere: bool = False
 
     def __post_init__(self) -> None:
-        check_choice("method", self.method, METHODS)
-        sig = tuple(self.smoothing_sigmas)
-        if not sig:
-            raise ValueError("smoothing_sigmas: expected positive numbers, got ()")
-        sig = tuple(check_positive(f"smoothing_sigmas[{i}]", s) for i, s in enumerate(sig))
-        object.__setattr__(self, "smoothing_sigmas", sig)
+        method = as_method(self.method, self.smoothing_sigmas)
+        if self.smoothing_sigmas is not None:
+            if not isinstance(method, Smoothing):
+                raise ValueError(
+                    f"smoothing_sigmas: only with method 'smoothing', got method {method.name!r}"
+                )
+            given = as_method(Smoothing.name, self.smoothing_sigmas).continuation
+            if isinstance(self.method, Smoothing) and method.sigmas != given:
+                raise ValueError(
+                    f"smoothing_sigmas: {self.smoothing_sigmas!r} differs from the method's "
+                    f"sigmas {method.sigmas!r}; give the schedule once, in Smoothing(sigmas=...)"
+                )
+        object.__setattr__(self, "method", method)
+        object.__setattr__(self, "smoothing_sigmas", None)
         check_number("polish_below", self.polish_below, low=0.0, finite=False)
         for name in ("polish", "constraints_everywhere"):
             check_bool(name, getattr(self, name))

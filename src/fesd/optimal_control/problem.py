@@ -36,6 +36,7 @@ from fesd.discretization import (
 )
 from fesd.model import FilippovModel, as_column
 from fesd.mpcc import HomotopyOptions
+from fesd.optimal_control.methods import METHODS, as_method
 from fesd.optimal_control.options import OCP_IPOPT, FreeTime, OcpOptions, default_solver
 from fesd.optimal_control.solver import OcpSolver
 from fesd.optimal_control.syntax import (
@@ -73,12 +74,14 @@ class Ocp:
     options : OcpOptions, optional
     reformulation : str or callable, optional
         ``"stewart"`` (default) or ``"heaviside"``, or a callable: the model ->
-        the `Reformulation` to transcribe with (methods ``"fesd"`` and
-        ``"time_stepping"``).
-        Method ``"smoothing"`` builds its own (its sigma is a parameter).
+        the `Reformulation` to transcribe with (methods `Fesd` and
+        `TimeStepping`).
+        `Smoothing` builds its own (its sigma is a parameter).
     **kwargs
         Fields of `DiscretizationOptions` or `OcpOptions` by name
-        (``n_elements``, ``n_stages``, ``scheme``, ``method``, ...).
+        (``n_elements``, ``n_stages``, ``scheme``, ``method``, ...):
+        ``method=Fesd()`` (default), ``TimeStepping()``,
+        ``Smoothing(sigmas=...)`` or their names.
     """
 
     def __init__(
@@ -105,11 +108,13 @@ class Ocp:
         o = replace(o, **kw_o) if kw_o else o
         # One replace: options valid only without FESD (n_elements=1) are checked
         # together with the method.
-        d = replace(d, **{**kw_d, "fesd": o.method == "fesd"})
-        if reformulation is not None and o.method == "smoothing":
+        method = o.method
+        d = replace(d, **{**kw_d, "fesd": method.uses_fesd})
+        if reformulation is not None and not method.accepts_reformulation:
+            takes = [m for m in METHODS if as_method(m).accepts_reformulation]
             raise ValueError(
-                "reformulation: method 'smoothing' builds its own reformulation; "
-                "give a reformulation with method 'fesd' or 'time_stepping'"
+                f"reformulation: method {method.name!r} builds its own reformulation; "
+                f"give a reformulation with method {' or '.join(map(repr, takes))}"
             )
         self.reformulation = check_factory(reformulation or StewartReformulation)
         self.model = model
@@ -124,7 +129,7 @@ class Ocp:
         self._constraints: list[Constraint] = []
         # None until set_parameters: a model's parameters have no silent default.
         self._p_values: np.ndarray | None = np.zeros(0) if model.n_p == 0 else None
-        self._built = None
+        self._built: OcpSolver | None = None
 
     # -- writing the problem -------------------------------------------------
 
@@ -260,6 +265,21 @@ class Ocp:
                 raise ValueError("cost: call minimize(...) before solve()")
             self._built = OcpSolver(Transcription(self.data()))
         return self._built
+
+    def transcribe(self) -> Transcription:
+        """The transcription of the problem as written: its variables, MPCCs, readout
+        and initial guess.
+
+        Built on first use (by this or by `solve`) and again after `minimize` or
+        `subject_to`; until then every call and every solve uses this one object.
+        """
+        return self._build().tr
+
+    @property
+    def parameter_values(self) -> np.ndarray | None:
+        """The model parameters' values `set_parameters` gave (None until then, for a
+        model with parameters): what `Transcription.parameters` takes."""
+        return None if self._p_values is None else self._p_values.copy()
 
     def solve(
         self,

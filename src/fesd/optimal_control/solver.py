@@ -17,7 +17,6 @@ from fesd.optimal_control.transcription import (
     BRANCH_ACTIVE,
     Transcription,
     UndefinedGuess,
-    initial_guess,
 )
 from fesd.progress import Progress
 from fesd.results import OcpResult, active_sets, switch_times_of
@@ -113,14 +112,14 @@ class OcpSolver:
             run.nlp_done = nlp_done
         p = tr.parameters(p_values, x0=x0)
         try:
-            w = initial_guess(tr, x_guess, u_guess, p) if start is None else self._start(start, p)
+            w = tr.initial_guess(x_guess, u_guess, p) if start is None else self._start(start, p)
         except UndefinedGuess as err:
             w = np.clip(tr.mpcc_relaxed.w0, tr.mpcc_relaxed.lbw, tr.mpcc_relaxed.ubw)
             return self._result(w, p, Status.FAILED, str(err), (), False, run, t_start)
         stats = []
-        if o.method == "smoothing":
+        if o.method.continuation:
             result = None
-            for sigma in o.smoothing_sigmas:
+            for sigma in o.method.continuation:
                 p = tr.parameters(p_values, sigma, x0)
                 result = solver.solve(
                     w,
@@ -187,14 +186,15 @@ class OcpSolver:
     def _failure_hint(self, w: np.ndarray, p: np.ndarray, what: str = "the last iterate") -> str:
         """What a failed solve's message adds: a model expression that is not finite
         at a stage of ``w`` (``what`` it is), or a known limitation of the scheme."""
-        _, xs, _, h, u, _, _ = self.tr._readout(w, p)
+        read = self.tr.readout(w, p)
+        xs, h, u = read.xs, read.h, read.u
         n_fe = self.tr.data.discretization.n_elements
         tab = self.tr.data.discretization.tableau
         t = np.concatenate([[0.0], np.cumsum(h.ravel())])
         for i, x in enumerate(xs):
             n, stage = divmod(i, tab.n_stages)
             t_i = t[n] + tab.c[stage] * h.ravel()[n]
-            undefined = self.tr._finite(
+            undefined = self.tr.finite_check(
                 x, u[n // n_fe], self.tr.p_model_of(p), t=t_i, nan_only=True
             )
             if undefined is not None:
@@ -210,7 +210,8 @@ class OcpSolver:
         at the returned point and those at a bound there (an infeasible one)."""
         tr = self.tr
         model = tr.data.model
-        xb, xs, _, _, u, _, T = tr._readout(w, p)
+        read = tr.readout(w, p)
+        xb, xs, u, T = read.xb, read.xs, read.u, read.T
         series = [(str(model.x[i]), np.concatenate([xb[:, i], xs[:, i]])) for i in range(model.n_x)]
         series += [(str(model.u[j]), u[:, j]) for j in range(model.n_u)]
         if isinstance(tr.data.t_final, FreeTime):
@@ -267,14 +268,14 @@ class OcpSolver:
                 "max_cpu_time": options.max_cpu_time,
             }
             switchable = ca.vertcat(
-                *[dh for _, _, dh in self.tr._step_eq], *[end for _, _, end in self.tr._exits]
+                *[b.expr for b in self.tr.step_equilibration], *[b.expr for b in self.tr.exits]
             )
             self._branch = (options, BranchNlp(self.tr.mpcc_branch, ipopt, switchable=switchable))
         return self._branch[1]
 
     def _collapsed(self, w: np.ndarray, p: np.ndarray, fraction: float = _COLLAPSED) -> np.ndarray:
         """Per element: shorter than ``fraction`` of the nominal length at ``w``."""
-        h = np.asarray(self.tr._readout(w, p)[3], dtype=float).ravel()
+        h = self.tr.readout(w, p).h
         return h < fraction * float(np.sum(h)) / h.size
 
     def _absorb_collapsed(
@@ -302,8 +303,8 @@ class OcpSolver:
             after = [m for m in range(n + 1, first + n_fe) if not collapsed[m]]
             if not before and not after:
                 continue
-            source = self.tr._elements[(before or after)[0]]
-            for mine, theirs in zip(self.tr._elements[n].stages, source.stages, strict=True):
+            source = self.tr.elements[(before or after)[0]]
+            for mine, theirs in zip(self.tr.elements[n].stages, source.stages, strict=True):
                 for name, sym in mine.alg.items():
                     w[reg.index(sym).ravel()] = w[reg.index(theirs.alg[name]).ravel()]
         return w
@@ -358,28 +359,28 @@ class OcpSolver:
             )
             return w_b, status, iterations
 
-        if not self.tr._step_eq and not self.tr._exits:
+        if not self.tr.step_equilibration and not self.tr.exits:
             return solve()
         # The exact conditions on the branch: equal steps across every boundary
         # where the active set does not change (step equilibration), and the
         # leaving weight zero at every pure exit (exit condition). Where the
         # guess of equal-step boundaries was short, the solution shows it
         # (eta * dh != 0): add them and solve again.
-        (sides,) = self.tr._stage_sides(w, p)
+        sides = self.tr.stage_sides(w, p)
         n_s = self.tr.data.discretization.tableau.n_stages
         sets = active_sets(sides.reshape(-1, n_s, sides.shape[1]), BRANCH_ACTIVE)
-        equal = np.array([sets[a] == sets[b] for a, b, _ in self.tr._step_eq], dtype=bool)
+        equal = np.array([sets[a] == sets[b] for a, b, _ in self.tr.step_equilibration], dtype=bool)
         exit_on = [
             np.isin(
                 np.arange(int(end.numel())),
                 sorted(self.tr.reformulation.pure_exits(sets[a], sets[b])),
             )
-            for a, b, end in self.tr._exits
+            for a, b, end in self.tr.exits
         ]
         for _ in range(_BRANCH_ROUNDS):
             on = np.concatenate([equal, *exit_on])
             w_b, status, iterations = solve(switched_on=on)
-            (residual,) = self.tr._step_eq_residual(w_b, p)
+            residual = self.tr.step_equilibration_residual(w_b, p)
             missing = (np.abs(residual) > _STEP_EQ_TOL) & ~equal
             if not missing.any():
                 break
@@ -387,11 +388,11 @@ class OcpSolver:
         return w_b, status, iterations
 
     def _result(self, w, p, status, message, stats, polished, run, t_start) -> OcpResult:
-        xb, xs, theta, h, u, cost, T = self.tr._readout(w, p)
+        read = self.tr.readout(w, p)
+        xb, xs, theta, h, u = read.xb, read.xs, read.theta, read.h, read.u
         d = self.tr.data.discretization
         n_s = d.tableau.n_stages
-        t = np.concatenate([[0.0], np.cumsum(h.ravel())])
-        h = h.ravel()
+        t = np.concatenate([[0.0], np.cumsum(h)])
         theta = theta.reshape(len(h), n_s, -1)
         sets = active_sets(theta)
         t_stages = t[:-1, None] + h[:, None] * np.asarray(d.tableau.c)[None, :]
@@ -404,13 +405,13 @@ class OcpSolver:
             x_stages=xs.reshape(len(h), n_s, -1),
             theta=theta,
             u=u,
-            t_controls=np.linspace(0.0, float(T[0, 0]), self.tr.data.n_intervals + 1),
-            t_final=float(T[0, 0]),
-            cost=float(cost[0, 0]),
+            t_controls=np.linspace(0.0, read.T, self.tr.data.n_intervals + 1),
+            t_final=read.T,
+            cost=read.cost,
             comp_residual=comp,
             constraint_violation=self.tr.mpcc_exact.constraint_violation(w, p),
             switch_times=switch_times_of(t, sets)
-            if self.tr.data.options.method != "smoothing"
+            if self.tr.method.complementarity
             else np.zeros(0),
             status=status,
             message=message,

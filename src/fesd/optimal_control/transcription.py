@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import casadi as ca
 import numpy as np
@@ -18,6 +20,7 @@ from fesd.discretization import (
     HOMOTOPY,
     MAIN,
     BoundaryPoint,
+    Element,
     Interval,
     ProblemBuilder,
     add_point_variables,
@@ -26,12 +29,17 @@ from fesd.discretization import (
 from fesd.model import FiniteCheck
 from fesd.mpcc import Mpcc
 from fesd.numeric import NumericFunction
+from fesd.optimal_control.methods import SMOOTHING_SIGMA
 from fesd.optimal_control.options import FreeTime
 from fesd.optimal_control.syntax import OcpData, as_values, short
-from fesd.reformulation import (
-    SmoothedReformulation,
-    reformulation_of,
-)
+
+__all__ = [
+    "BRANCH_ACTIVE",
+    "ElementBoundary",
+    "OcpReadout",
+    "Transcription",
+    "UndefinedGuess",
+]
 
 #: A region counts as active for the branch NLP when its weight exceeds this
 #: at some stage: far above what a relaxation leaves in inactive regions
@@ -43,10 +51,110 @@ class UndefinedGuess(Exception):
     """A model expression is not finite at a point of the initial guess (the message)."""
 
 
+class ElementBoundary(NamedTuple):
+    """A boundary between two elements that carries an exact condition."""
+
+    #: Global index of the element before the boundary.
+    before: int
+    #: Global index of the element after it.
+    after: int
+    #: The switchable expression there: ``h_after - h_before`` of step
+    #: equilibration, or the leaving side ``theta(t_b^-)`` of an exit condition.
+    expr: ca.SX
+
+
+@dataclass(frozen=True)
+class OcpReadout:
+    """What a point ``w`` of a `Transcription` says about the trajectory.
+
+    With ``n_el = n_intervals * n_elements`` elements of ``n_s`` stages each.
+
+    Attributes
+    ----------
+    xb : ndarray (n_el + 1, n_x)
+        The state at ``t = 0`` and at the end of every element.
+    xs : ndarray (n_el * n_s, n_x)
+        The state at every stage, element by element.
+    theta : ndarray (n_el * n_s, n_theta)
+        The Filippov multipliers at every stage (`Reformulation.filippov_multipliers`).
+    h : ndarray (n_el,)
+        The element lengths.
+    u : ndarray (n_intervals, n_u)
+        The control of every interval.
+    cost : float
+        The objective.
+    T : float
+        The final time.
+    """
+
+    xb: np.ndarray
+    xs: np.ndarray
+    theta: np.ndarray
+    h: np.ndarray
+    u: np.ndarray
+    cost: float
+    T: float
+
+
 class Transcription:
     """The discretised problem of an `OcpData`, built once: variables, MPCCs, readout.
 
-    Reads only its `OcpData`; the model parameters' values come with each solve.
+    Reads only its `OcpData`; the model parameters' values come with each solve
+    (`parameters`). `fesd.Ocp.transcribe` returns the one its solves use.
+
+    Parameters
+    ----------
+    data : OcpData
+
+    Attributes
+    ----------
+    data : OcpData
+        The problem it transcribes.
+    method : OcpMethod
+        ``data.options.method``.
+    reformulation : Reformulation
+        The reformulation of the model it is transcribed with.
+    builder : ProblemBuilder
+        The variables (``builder.variables``, with ``index`` of a symbol in
+        ``w``) and parameters (``builder.parameters``).
+    mpcc_exact : Mpcc
+        The exact problem: every complementarity, exact step equilibration and
+        exit conditions (the residuals a result reports are of this one).
+    mpcc_relaxed : Mpcc
+        Without the exact conditions (its ``w0``, ``lbw``, ``ubw`` bound every guess).
+    mpcc_branch : Mpcc
+        The problem of the branch NLP: with the exact conditions in their
+        switchable branch form (`step_equilibration`, `exits`).
+    mpcc_homotopy : Mpcc
+        The problem the relaxation homotopy solves.
+    intervals : list of Interval
+        The control intervals, in order.
+    elements : list of Element
+        Their elements, in order (global element index ``k * n_elements + n``).
+    interval_blocks : list of slice
+        Where each interval's variables lie in ``w``.
+    step_equilibration : list of ElementBoundary
+        Every interior boundary of an interval with exact step equilibration
+        (``expr``: ``dh``).
+    exits : list of ElementBoundary
+        Every boundary with an exit condition, interval boundaries included
+        (``expr``: ``theta(t_b^-)``).
+    finite_check : FiniteCheck
+        Which model expression is not finite at a point, if any.
+    us : list of SX
+        The control of every interval.
+    x0, x_N : SX
+        The state at ``t = 0`` and ``t = T``.
+    p_model : SX
+        The model parameters.
+    T : SX or float
+        The final time (a variable when it is free); ``T_nominal`` its guess.
+    fixed_x0 : ndarray (n_x,) or None
+        The initial state the problem fixes, if it fixes the whole of it.
+    cost_expr : SX
+        The objective.
+    build_time : float
+        Seconds the build took.
     """
 
     def __init__(self, data: OcpData) -> None:
@@ -58,14 +166,10 @@ class Transcription:
         self.builder = b
         reg = b.variables
         p_model = b.parameters.add("p", model.n_p)
-        if o.method == "smoothing":
-            self._sigma = b.parameters.add("smoothing_sigma", 1, o.smoothing_sigmas[0])
-            reform = SmoothedReformulation(model, self._sigma)
-        else:
-            self._sigma = None
-            reform = reformulation_of(data.reformulation, model)
+        self.method = o.method
+        reform = o.method.reformulation(model, data.reformulation, b)
         self.reformulation = reform
-        self._finite = FiniteCheck(model)
+        self.finite_check = FiniteCheck(model)
 
         free_time = isinstance(data.t_final, FreeTime)
         if free_time:
@@ -202,15 +306,15 @@ class Transcription:
         # (element before, element after, dh) of every interior boundary with
         # exact step equilibration, by global element index.
         n_fe = d.n_elements
-        self._step_eq = [
-            (k * n_fe + n, k * n_fe + n + 1, dh)
+        self.step_equilibration = [
+            ElementBoundary(k * n_fe + n, k * n_fe + n + 1, dh)
             for k, iv in enumerate(intervals)
             for n, (_, dh) in enumerate(iv.step_equilibration)
         ]
         # (element before, element after, theta(t_b^-)) of every boundary with an
         # exit condition, by global element index (interval boundaries included).
-        self._exits = [
-            (k * n_fe + c.element - 1, k * n_fe + c.element, c.side_end)
+        self.exits = [
+            ElementBoundary(k * n_fe + c.element - 1, k * n_fe + c.element, c.side_end)
             for k, iv in enumerate(intervals)
             for c in iv.exits
         ]
@@ -245,9 +349,34 @@ class Transcription:
             ),
             keep_shape=True,
         )
-        self._elements = elements
+        self.elements: list[Element] = elements
         self._user_rows, self._user_values = _user_constraints(self, T_sub)
         self.build_time = time.perf_counter() - t_build
+
+    def readout(self, w: np.ndarray, p: np.ndarray) -> OcpReadout:
+        """The trajectory at the point ``w`` with the parameter vector ``p``."""
+        xb, xs, theta, h, u, cost, T = self._readout(w, p)
+        return OcpReadout(
+            xb=xb,
+            xs=xs,
+            theta=theta,
+            h=np.ravel(h),
+            u=u,
+            cost=float(cost[0, 0]),
+            T=float(T[0, 0]),
+        )
+
+    def stage_sides(self, w: np.ndarray, p: np.ndarray) -> np.ndarray:
+        """The stage sides of the complementarity (`Reformulation.stage_side`) at
+        ``w``, shape ``(n_el * n_s, n_side)``: what active sets are read from."""
+        (sides,) = self._stage_sides(w, p)
+        return sides
+
+    def step_equilibration_residual(self, w: np.ndarray, p: np.ndarray) -> np.ndarray:
+        """``eta_n * dh_n`` at every boundary of `step_equilibration`, at ``w``: the
+        residual of exact step equilibration [FESD (31)], shape ``(n_boundaries,)``."""
+        (residual,) = self._step_eq_residual(w, p)
+        return residual
 
     def constraint_report(self, w: np.ndarray, p: np.ndarray) -> list[tuple[str, float, bool]]:
         """Every constraint entry as the user wrote it, at ``w``: (label, violation,
@@ -270,17 +399,18 @@ class Transcription:
     def parameters(
         self, p_values: np.ndarray, sigma: float | None = None, x0: np.ndarray | None = None
     ) -> np.ndarray:
-        """The parameter vector: the model's ``p_values``, the smoothing ``sigma`` and the
-        fixed initial state ``x0`` (default: the value the problem was written with)."""
+        """The parameter vector: the model's ``p_values``, the smoothing ``sigma`` (for a
+        method with a continuation; default its first value) and the fixed initial
+        state ``x0`` (default: the value the problem was written with)."""
         b = self.builder
         p = b.parameters.p0.copy()
         p[b.parameters.slice_of("p")] = p_values
         if x0 is not None:
             p[b.parameters.slice_of("x0_value")] = x0
-        if self._sigma is not None:
-            p[b.parameters.slice_of("smoothing_sigma")] = (
-                self.data.options.smoothing_sigmas[0] if sigma is None else sigma
-            )
+        sigmas = self.method.continuation
+        if sigmas:
+            # A method with a continuation holds its parameter there (OcpMethod).
+            p[b.parameters.slice_of(SMOOTHING_SIGMA)] = sigmas[0] if sigma is None else sigma
         return p
 
     def start_values(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
@@ -325,6 +455,120 @@ class Transcription:
     def p_model_of(self, p: np.ndarray) -> np.ndarray:
         """The model parameters in a parameter vector."""
         return p[self.builder.parameters.slice_of("p")]
+
+    # -- initial guess -------------------------------------------------------
+
+    def initial_guess(
+        self,
+        x_guess: Sequence[float] | np.ndarray | Callable[[float], np.ndarray] | None,
+        u_guess: Sequence[float] | np.ndarray | None,
+        p: np.ndarray,
+    ) -> np.ndarray:
+        """The start of the homotopy from guesses of the state and the control.
+
+        Parameters
+        ----------
+        x_guess : array (n_x,), callable t -> array (n_x,), or None
+            The state guess (None: the fixed initial state, else zeros).
+        u_guess : array (n_u,) or (n_intervals, n_u), or None
+            The control guess (None: zeros).
+        p : ndarray
+            The parameter vector (`parameters`).
+
+        Returns
+        -------
+        ndarray (n_w,)
+            Every state and step size from the guesses, the algebraic variables
+            from the reformulation's stage guess there, within the bounds.
+
+        Raises
+        ------
+        UndefinedGuess
+            A model expression is not finite at a point of the guess.
+        """
+        reg = self.builder.variables
+        model = self.data.model
+        w = self.mpcc_relaxed.w0.copy()
+        x_at = self._x_guess_of(x_guess, p)
+        u_rows = self._u_rows_of(u_guess)
+        if u_guess is not None:
+            for k, u_k in enumerate(self.us):
+                w[reg.index(u_k).ravel()] = u_rows[k]
+        p_model = self.p_model_of(p)
+        x0 = np.asarray(x_at(0.0), dtype=float).ravel()
+        self._check_defined(0.0, x0, u_rows[0], p_model)
+        fixed = self.x0_of(p)
+        if fixed is not None:
+            # The start's multipliers are computed from the fixed initial state.
+            self._check_defined(0.0, fixed, u_rows[0], p_model)
+        d = self.data.discretization
+        hbar = self.T_nominal / (self.data.n_intervals * d.n_elements)
+        for n, e in enumerate(self.elements):
+            self._guess_element(w, n, e, x_at, u_rows[n // d.n_elements], p_model, hbar)
+        w[reg.index(self.x0).ravel()] = x0
+        if d.fesd:
+            first = self.intervals[0].elements[0].start
+            at = x0 if fixed is None else fixed
+            pt0 = model.with_time(p_model, 0.0)
+            for name, value in self.reformulation.point_values(at, pt0).items():
+                w[reg.index(first.alg[name]).ravel()] = value
+        return np.clip(w, self.mpcc_relaxed.lbw, self.mpcc_relaxed.ubw)
+
+    def _x_guess_of(self, x_guess, p: np.ndarray) -> Callable[[float], np.ndarray]:
+        """The state guess as a function of time."""
+        if callable(x_guess):
+            return x_guess
+        n_x = self.data.model.n_x
+        fixed = self.x0_of(p)
+        if x_guess is not None:
+            x_const = as_values(x_guess, n_x, "x_guess")
+        else:
+            x_const = np.zeros(n_x) if fixed is None else fixed
+        return lambda t: x_const
+
+    def _u_rows_of(self, u_guess) -> np.ndarray:
+        """The control guess, one row per interval."""
+        N, n_u = self.data.n_intervals, self.data.model.n_u
+        if u_guess is None:
+            return np.zeros((N, n_u))
+        u_arr = np.asarray(u_guess, dtype=float)
+        u_arr = np.tile(u_arr.ravel(), (N, 1)) if u_arr.ndim <= 1 else u_arr
+        if u_arr.shape != (N, n_u):
+            raise ValueError(f"u_guess: expected shape ({n_u},) or ({N}, {n_u}), got {u_arr.shape}")
+        return u_arr
+
+    def _check_defined(self, t: float, x: np.ndarray, u: np.ndarray, p_model: np.ndarray) -> None:
+        # The stage guesses need the active region, which is undefined there.
+        undefined = self.finite_check(x, u, p_model, t=t)
+        if undefined is not None:
+            raise UndefinedGuess(f"initial guess at t = {t:.6g}: {undefined}")
+
+    def _guess_element(
+        self,
+        w: np.ndarray,
+        n: int,
+        e: Element,
+        x_at: Callable[[float], np.ndarray],
+        u: np.ndarray,
+        p_model: np.ndarray,
+        hbar: float,
+    ) -> None:
+        """Write the guess of element ``n`` (nominal length ``hbar``) into ``w``."""
+        reg, model = self.builder.variables, self.data.model
+        tab = self.data.discretization.tableau
+        for c_i, st in zip(tab.c, e.stages, strict=True):
+            t_i = (n + c_i) * hbar
+            x_i = np.asarray(x_at(t_i), dtype=float).ravel()
+            self._check_defined(t_i, x_i, u, p_model)
+            w[reg.index(st.x).ravel()] = x_i
+            guess = self.reformulation.stage_guess(x_i, model.with_time(p_model, t_i))
+            for name, value in guess.items():
+                w[reg.index(st.alg[name]).ravel()] = value
+                if e.end is not None and e.end.alg is not st.alg and name in e.end.alg:
+                    w[reg.index(e.end.alg[name]).ravel()] = value
+        w[reg.index(e.x_end).ravel()] = np.asarray(x_at((n + 1) * hbar), dtype=float).ravel()
+        if self.data.discretization.fesd:
+            w[reg.index(e.h).ravel()] = hbar
 
 
 def _sort_constraints(data: OcpData):
@@ -391,7 +635,7 @@ def _user_constraints(tr: Transcription, T: ca.SX) -> tuple[list[_UserRow], Nume
     x_pos = {symbol_id(model.x[i]): i for i in range(model.n_x)}
     u_pos = {symbol_id(model.u[i]): i for i in range(model.n_u)}
     all_x = (
-        [tr.x0] + [st.x for e in tr._elements for st in e.stages] + [e.x_end for e in tr._elements]
+        [tr.x0] + [st.x for e in tr.elements for st in e.stages] + [e.x_end for e in tr.elements]
     )
     starts = [(iv.x_start, iv.u) for iv in tr.intervals]
     if data.options.constraints_everywhere:
@@ -446,72 +690,6 @@ def _fixed_x0(data: OcpData) -> np.ndarray | None:
             if e.is_symbolic() and symbol_id(e) in position and con.lb[i] == con.ub[i]:
                 fixed[position[symbol_id(e)]] = con.lb[i]
     return fixed if np.all(np.isfinite(fixed)) else None
-
-
-def initial_guess(tr: Transcription, x_guess, u_guess, p: np.ndarray) -> np.ndarray:
-    """The start of the homotopy from the guesses of x (array or t -> array) and u."""
-    ocp, reg = tr.data, tr.builder.variables
-    model = ocp.model
-    w = tr.mpcc_relaxed.w0.copy()
-    if callable(x_guess):
-        x_at = x_guess
-    else:
-        fixed = tr.x0_of(p)
-        x_const = (
-            np.zeros(model.n_x) if x_guess is None else as_values(x_guess, model.n_x, "x_guess")
-        )
-        if x_guess is None and fixed is not None:
-            x_const = fixed
-        x_at = lambda t: x_const  # noqa: E731 - constant guess
-    N, T = ocp.n_intervals, tr.T_nominal
-    u_rows = np.zeros((N, model.n_u))
-    if u_guess is not None:
-        u_arr = np.asarray(u_guess, dtype=float)
-        u_arr = np.tile(u_arr.ravel(), (N, 1)) if u_arr.ndim <= 1 else u_arr
-        if u_arr.shape != (N, model.n_u):
-            raise ValueError(
-                f"u_guess: expected shape ({model.n_u},) or ({N}, {model.n_u}), got {u_arr.shape}"
-            )
-        for k, u_k in enumerate(tr.us):
-            w[reg.index(u_k).ravel()] = u_arr[k]
-        u_rows = u_arr
-    tab = ocp.discretization.tableau
-    p_model = tr.p_model_of(p)
-    n_fe = ocp.discretization.n_elements
-    hbar = T / (N * n_fe)
-
-    def defined(t: float, x: np.ndarray, k: int) -> None:
-        # The stage guesses need the active region, which is undefined there.
-        undefined = tr._finite(x, u_rows[k], p_model, t=t)
-        if undefined is not None:
-            raise UndefinedGuess(f"initial guess at t = {t:.6g}: {undefined}")
-
-    x0 = np.asarray(x_at(0.0), dtype=float).ravel()
-    defined(0.0, x0, 0)
-    fixed = tr.x0_of(p)
-    if fixed is not None:
-        # The start's multipliers are computed from the fixed initial state.
-        defined(0.0, fixed, 0)
-    for n, e in enumerate(tr._elements):
-        for c_i, st in zip(tab.c, e.stages, strict=True):
-            x_i = np.asarray(x_at((n + c_i) * hbar), dtype=float).ravel()
-            defined((n + c_i) * hbar, x_i, n // n_fe)
-            w[reg.index(st.x).ravel()] = x_i
-            guess = tr.reformulation.stage_guess(x_i, model.with_time(p_model, (n + c_i) * hbar))
-            for name, value in guess.items():
-                w[reg.index(st.alg[name]).ravel()] = value
-                if e.end is not None and e.end.alg is not st.alg and name in e.end.alg:
-                    w[reg.index(e.end.alg[name]).ravel()] = value
-        w[reg.index(e.x_end).ravel()] = np.asarray(x_at((n + 1) * hbar), dtype=float).ravel()
-        if ocp.discretization.fesd:
-            w[reg.index(e.h).ravel()] = hbar
-    w[reg.index(tr.x0).ravel()] = x0
-    if ocp.discretization.fesd:
-        first = tr.intervals[0].elements[0].start
-        at = x0 if fixed is None else fixed
-        for name, value in tr.reformulation.point_values(at, model.with_time(p_model, 0.0)).items():
-            w[reg.index(first.alg[name]).ravel()] = value
-    return np.clip(w, tr.mpcc_relaxed.lbw, tr.mpcc_relaxed.ubw)
 
 
 def _subst(expr: ca.SX, ocp: OcpData, x: ca.SX, u: ca.SX, p: ca.SX, T: ca.SX) -> ca.SX:
