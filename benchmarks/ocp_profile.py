@@ -17,8 +17,9 @@ Prints, per grid:
   grid: its switch times against the optimum's, i.e. whether a simulation
   would hand the solver the optimum's active set.
 
-The second item reads the solver's internals (the transcription and its branch
-NLP): this is a diagnostic of how the solver works, not a use of the API.
+The second item reruns the homotopy one NLP at a time on the problem's
+`Transcription` (`Ocp.transcribe`) and tries the branch NLP of each point
+(`OcpSolver.branch_nlp`): a diagnostic of how the solver works.
 
     python benchmarks/ocp_profile.py
 """
@@ -35,7 +36,7 @@ import numpy as np
 import fesd
 from fesd.gallery import ocp_examples
 from fesd.mpcc import HomotopySolver
-from fesd.optimal_control import _initial_guess, _Run
+from fesd.optimal_control import OcpSolver, default_solver
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from vs_nosnoc import COMP_TOL, OCP_CASES, OcpCase, sliding_mode_ocp  # noqa: E402
@@ -50,7 +51,7 @@ def profile(case: OcpCase) -> None:
     ocp = sliding_mode_ocp(case)
     ocp.solve(comp_tol=COMP_TOL)  # builds; the timed solve is the next one
     result = ocp.solve(comp_tol=COMP_TOL)
-    mpcc = ocp._build().tr.mpcc_homotopy
+    mpcc = ocp.transcribe().mpcc_homotopy
     print(
         f"   {mpcc.n_w} variables, {mpcc.g.numel()} constraints besides the "
         f"{mpcc.n_comp} complementarity pairs"
@@ -82,15 +83,14 @@ def profile(case: OcpCase) -> None:
 
 def identification(ocp: fesd.Ocp, result) -> None:
     """Branch choices of each relaxed point that differ from the final solution's."""
-    solver = ocp._build()
-    tr = solver.tr
-    p = tr.parameters(ocp._p_values)
-    options = solver._homotopy.options
-    branch = solver._branch_solver(options)
-    final = branch.branch_at(result.w, p)
+    tr = ocp.transcribe()
+    solver = OcpSolver(tr)
+    p = tr.parameters(ocp.parameter_values)
+    options = replace(default_solver(), comp_tol=COMP_TOL)  # what profile's solves used
+    final = solver.branch_at(result.w, p, options)
     one_nlp = HomotopySolver(tr.mpcc_homotopy, replace(options, max_homotopy_iter=1))
     # The homotopy again, one NLP at a time, from the solve's own start.
-    w, run, sigma = _initial_guess(tr, None, None, p), None, options.sigma_0
+    w, run, sigma = tr.initial_guess(None, None, p), None, options.sigma_0
     print("   branch along the homotopy (pairs decided unlike the final solution):")
     for _ in range(len(result.nlp_stats)):
         run = one_nlp.solve(
@@ -101,11 +101,11 @@ def identification(ocp: fesd.Ocp, result) -> None:
             lam_g0=None if run is None else run.lam_g,
         )
         w = run.w
-        wrong = int(np.count_nonzero(branch.branch_at(w, p) != final))
+        wrong = int(np.count_nonzero(solver.branch_at(w, p, options) != final))
         f_relaxed = tr.mpcc_exact.objective_value(w, p)
         # The OCP's branch NLP from this point (it also picks the boundaries
         # of equal steps), whether or not the solve tried it there.
-        w_b, status, _ = solver._branch_nlp(w, p, options, _Run())
+        w_b, status = solver.branch_nlp(w, p, options)
         f_branch = tr.mpcc_exact.objective_value(w_b, p)
         print(
             f"     sigma {sigma:7.0e}: residual {run.comp_residual:8.2e}, {wrong:4d} of "

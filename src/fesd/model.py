@@ -38,7 +38,7 @@ _EXPR_CHARS = 60
 MAX_ENUMERATED_STEPS = 12
 
 
-def as_column(expr: ca.SX | float | Sequence[float], name: str) -> ca.SX:
+def as_column(expr: ca.SX | ca.DM | np.ndarray | float | Sequence[float], name: str) -> ca.SX:
     """Turn a scalar, list or CasADi expression into an ``SX`` column vector."""
     if isinstance(expr, ca.MX):
         raise ValueError(f"{name}: expected a CasADi SX expression, got MX")

@@ -169,6 +169,36 @@ class OcpSolver:
             report(Progress("ocp", "NLP", n_nlp, None, out.solve_time, detail=note, finished=True))
         return out
 
+    def branch_nlp(
+        self, w: np.ndarray, p: np.ndarray, options: HomotopyOptions
+    ) -> tuple[np.ndarray, str]:
+        """The branch NLP of the homotopy point ``w`` solved from it, as a solve tries
+        it to finish the homotopy (without the test whether to accept it).
+
+        Parameters
+        ----------
+        w : ndarray (n_w,)
+            A point of the homotopy.
+        p : ndarray
+            The parameter vector (`Transcription.parameters`).
+        options : HomotopyOptions
+            The solve's options (the branch NLP's IPOPT limits and tolerance).
+
+        Returns
+        -------
+        w_branch : ndarray (n_w,)
+            Its solution.
+        status : str
+            IPOPT's return status.
+        """
+        w_b, status, _ = self._branch_nlp(w, p, options, _Run())
+        return w_b, str(status)
+
+    def branch_at(self, w: np.ndarray, p: np.ndarray, options: HomotopyOptions) -> np.ndarray:
+        """The branch the point ``w`` suggests, per complementarity pair of the branch
+        NLP: 1 where ``G_i`` is held at zero (`fesd.mpcc.BranchNlp.branch_at`)."""
+        return self._branch_solver(options).branch_at(w, p)
+
     def _start(self, start: np.ndarray, p: np.ndarray) -> np.ndarray:
         """A previous solution as the initial guess: within the bounds, with this
         solve's initial state."""

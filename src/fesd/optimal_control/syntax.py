@@ -250,25 +250,32 @@ def as_values(value, n: int, name: str) -> np.ndarray:
 
 def parse_comparison(expr: ca.SX) -> Constraint:
     """Read ``a <= b``, ``a >= b`` or ``a == b`` (one side constant) into a path constraint."""
-    rows, lbs, ubs = [], [], []
+    rows: list[ca.SX] = []
+    bounds: list[tuple[float, float]] = []
     for i in range(int(expr.numel())):
         e = expr[i]
         if e.is_op(ca.OP_LE) or e.is_op(ca.OP_LT):
             a, b = e.dep(0), e.dep(1)
             if b.is_constant():
-                rows.append(a), lbs.append(-math.inf), ubs.append(float(ca.DM(b)))
+                rows.append(a)
+                bounds.append((-math.inf, float(ca.DM(b))))
             elif a.is_constant():
-                rows.append(b), lbs.append(float(ca.DM(a))), ubs.append(math.inf)
+                rows.append(b)
+                bounds.append((float(ca.DM(a)), math.inf))
             else:
-                rows.append(a - b), lbs.append(-math.inf), ubs.append(0.0)
+                rows.append(a - b)
+                bounds.append((-math.inf, 0.0))
         elif e.is_op(ca.OP_EQ):
             a, b = e.dep(0), e.dep(1)
-            rows.append(a - b), lbs.append(0.0), ubs.append(0.0)
+            rows.append(a - b)
+            bounds.append((0.0, 0.0))
         else:
             raise ValueError(
                 f"constraint: expected a comparison (<=, >=, ==) of CasADi expressions, got {e}"
             )
-    return Constraint(ca.vertcat(*rows), np.array(lbs), np.array(ubs), "path")
+    lbs = np.array([lb for lb, _ in bounds], dtype=float)
+    ubs = np.array([ub for _, ub in bounds], dtype=float)
+    return Constraint(ca.vertcat(*rows), lbs, ubs, "path")
 
 
 @dataclass(frozen=True)

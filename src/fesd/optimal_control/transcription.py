@@ -26,7 +26,7 @@ from fesd.discretization import (
     add_point_variables,
     build_interval,
 )
-from fesd.model import FiniteCheck
+from fesd.model import FilippovModel, FiniteCheck
 from fesd.mpcc import Mpcc
 from fesd.numeric import NumericFunction
 from fesd.optimal_control.methods import SMOOTHING_SIGMA
@@ -172,7 +172,8 @@ class Transcription:
         self.finite_check = FiniteCheck(model)
 
         free_time = isinstance(data.t_final, FreeTime)
-        if free_time:
+        T: ca.SX | float
+        if isinstance(data.t_final, FreeTime):
             ft = data.t_final
             T = reg.add("T", 1, ft.lb, ft.ub, ft.guess)
             T_nominal = ft.guess
@@ -180,7 +181,7 @@ class Transcription:
             T = float(data.t_final)
             T_nominal = T
         self.T, self.T_nominal = T, T_nominal
-        T_sub = T if free_time else ca.SX(T)
+        T_sub = T if isinstance(T, ca.SX) else ca.SX(T)
 
         x_lb, x_ub, u_lb, u_ub, rows = _sort_constraints(data)
         x0 = reg.add("x0", model.n_x)
@@ -207,7 +208,9 @@ class Transcription:
             # the equations that fix x0, IPOPT's multipliers run off to 1e9 and its
             # scaled stopping test then passes controls that are off by 1e-6.
             alg0 = add_point_variables(b, reform.point_layout(), "x0")
-            b.equal(reform.point_conditions(x0, model.with_time(p_model, 0.0), alg0))
+            pt0 = model.with_time(p_model, 0.0)
+            assert isinstance(pt0, ca.SX)  # symbolic in, symbolic out
+            b.equal(reform.point_conditions(x0, pt0, alg0))
             start = BoundaryPoint(alg=alg0)
             if self.fixed_x0 is not None:
                 self._start_alg = {name: reg.index(sym).ravel() for name, sym in alg0.items()}
@@ -267,7 +270,13 @@ class Transcription:
         x_pos = {symbol_id(model.x[i]): i for i in range(model.n_x)}
         for expr, lb, ub in rows["t0"]:
             i = x_pos.get(symbol_id(expr)) if expr.is_symbolic() else None
-            if x0_value is not None and i is not None and lb == ub == self.fixed_x0[i]:
+            fixed = self.fixed_x0
+            if (
+                x0_value is not None
+                and fixed is not None
+                and i is not None
+                and lb == ub == fixed[i]
+            ):
                 b.equal(x0[i] - x0_value[i])
             else:
                 b.bound(_subst(expr, data, x0, us[0], p_model, T_sub), lb, ub)
@@ -417,15 +426,18 @@ class Transcription:
         """Indices in ``w`` of the first element's left multipliers and their values at
         the fixed initial state in ``p``, which branch NLPs hold; None if the problem
         has none or that x0 is on no switching surface."""
-        if not self._start_alg:
+        x0 = self.x0_of(p)
+        if not self._start_alg or x0 is None:
             return None
-        reform, x0 = self.reformulation, self.x0_of(p)
-        pt0 = self.data.model.with_time(self.p_model_of(p), 0.0)
+        reform = self.reformulation
+        pt0 = _pt_value(self.data.model, self.p_model_of(p), 0.0)
         # Only on a switching surface (a group with more than one active entry at
         # x0): elsewhere the unknowns are not degenerate, and held they take the
         # branch NLP elsewhere (the shifted MPC warm start ended 1e-6 off).
         guess = reform.stage_guess(x0, pt0)
-        side = np.asarray(reform.stage_side({k: ca.DM(v) for k, v in guess.items()})).ravel()
+        # stage_side is typed for symbols; numbers (DM) evaluate it.
+        numeric = {k: ca.DM(v) for k, v in guess.items()}
+        side = np.asarray(reform.stage_side(numeric)).ravel()  # type: ignore[arg-type]
         if all(len(a) <= 1 for a in reform.active_sets(side, BRANCH_ACTIVE)):
             return None
         values = reform.point_values(x0, pt0)
@@ -508,8 +520,9 @@ class Transcription:
         w[reg.index(self.x0).ravel()] = x0
         if d.fesd:
             first = self.intervals[0].elements[0].start
+            assert first is not None  # an FESD interval starts at a boundary point
             at = x0 if fixed is None else fixed
-            pt0 = model.with_time(p_model, 0.0)
+            pt0 = _pt_value(model, p_model, 0.0)
             for name, value in self.reformulation.point_values(at, pt0).items():
                 w[reg.index(first.alg[name]).ravel()] = value
         return np.clip(w, self.mpcc_relaxed.lbw, self.mpcc_relaxed.ubw)
@@ -561,7 +574,7 @@ class Transcription:
             x_i = np.asarray(x_at(t_i), dtype=float).ravel()
             self._check_defined(t_i, x_i, u, p_model)
             w[reg.index(st.x).ravel()] = x_i
-            guess = self.reformulation.stage_guess(x_i, model.with_time(p_model, t_i))
+            guess = self.reformulation.stage_guess(x_i, _pt_value(model, p_model, t_i))
             for name, value in guess.items():
                 w[reg.index(st.alg[name]).ravel()] = value
                 if e.end is not None and e.end.alg is not st.alg and name in e.end.alg:
@@ -690,6 +703,11 @@ def _fixed_x0(data: OcpData) -> np.ndarray | None:
             if e.is_symbolic() and symbol_id(e) in position and con.lb[i] == con.ub[i]:
                 fixed[position[symbol_id(e)]] = con.lb[i]
     return fixed if np.all(np.isfinite(fixed)) else None
+
+
+def _pt_value(model: FilippovModel, p_model: np.ndarray, t: float) -> np.ndarray:
+    """``model.with_time`` of numbers (a NumPy vector; it is typed for symbols too)."""
+    return np.asarray(model.with_time(p_model, t), dtype=float)
 
 
 def _subst(expr: ca.SX, ocp: OcpData, x: ca.SX, u: ca.SX, p: ca.SX, T: ca.SX) -> ca.SX:
