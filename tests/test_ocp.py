@@ -367,9 +367,14 @@ def _sliding_mode_from(x0) -> fesd.Ocp:
 def mpc_solutions() -> dict:
     ocp = _sliding_mode_from(X0)
     first = ocp.solve()
-    solver = ocp._build()
+    transcription = ocp.transcribe()
     moved = ocp.solve(x0=X1)
-    return {"ocp": ocp, "first": first, "moved": moved, "same_build": ocp._build() is solver}
+    return {
+        "ocp": ocp,
+        "first": first,
+        "moved": moved,
+        "same_build": ocp.transcribe() is transcription,
+    }
 
 
 def test_a_new_initial_state_is_solved_without_a_new_build(mpc_solutions) -> None:
@@ -399,8 +404,8 @@ def test_warm_start_from_a_solution_returns_it(mpc_solutions) -> None:
 
 def test_shifted_warm_start_solves_the_receding_horizon(mpc_solutions) -> None:
     ocp, first = mpc_solutions["ocp"], mpc_solutions["first"]
-    shifted = ocp._build().tr.shifted(np.asarray(first.w), 1)
-    blocks = ocp._build().tr.interval_blocks
+    shifted = ocp.transcribe().shifted(np.asarray(first.w), 1)
+    blocks = ocp.transcribe().interval_blocks
     # Interval k takes interval k + 1's values, the last repeats the last.
     np.testing.assert_array_equal(shifted[blocks[0]], np.asarray(first.w)[blocks[1]])
     np.testing.assert_array_equal(shifted[blocks[-1]], np.asarray(first.w)[blocks[-1]])
