@@ -8,6 +8,7 @@ dicts; every field survives the round trip bit for bit.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import MISSING, asdict, dataclass, fields
 from typing import TYPE_CHECKING, Any, ClassVar, TypeVar
 
@@ -15,20 +16,34 @@ import casadi as ca
 import numpy as np
 
 from fesd._validate import is_number, symbol_ids
+from fesd.discretization import LOBATTO_IIIC_LIMITATION
 from fesd.mpcc import NlpSolveStats
-
-if TYPE_CHECKING:
-    from pathlib import Path
 from fesd.rk import ButcherTableau
 from fesd.status import Outcome, Status
 
+if TYPE_CHECKING:
+    from pathlib import Path
+
+    from fesd.discretization import DiscretizationOptions
+    from fesd.model import FilippovModel
+
 __all__ = [
     "COLLAPSED_RELATIVE",
+    "SWITCH_KINDS",
+    "ElementPoints",
+    "Grid",
     "OcpResult",
     "Sensitivities",
     "SimResult",
+    "StageStates",
     "StepStats",
+    "SurfaceChange",
+    "SwitchEvent",
+    "Trajectory",
     "active_sets",
+    "element_times",
+    "failure_hint",
+    "grid_of",
     "switch_times_of",
 ]
 
@@ -111,6 +126,351 @@ def switch_times_of(t: np.ndarray, sets: list[frozenset[int]]) -> np.ndarray:
     return np.array(
         [t[b] for a, b in zip(kept, kept[1:], strict=False) if sets[b] != sets[a]], dtype=float
     )
+
+
+def element_times(
+    h: np.ndarray, c: Sequence[float] | np.ndarray, t0: float = 0.0
+) -> tuple[np.ndarray, np.ndarray]:
+    """The times of a grid of elements of lengths ``h`` (shape (n_el,)) from ``t0``.
+
+    Returns the element boundaries, shape (n_el + 1,), and the stage times
+    ``t_n + c_i h_n`` of the RK nodes ``c``, shape (n_el, n_s).
+    """
+    h = np.asarray(h, dtype=float).ravel()
+    t = np.concatenate([[0.0], np.cumsum(h)])
+    if t0:
+        t = t0 + t
+    return t, t[:-1, None] + h[:, None] * np.asarray(c, dtype=float)[None, :]
+
+
+@dataclass(frozen=True)
+class Grid:
+    """The solution grid of a result, assembled from its elements (`grid_of`).
+
+    Attributes
+    ----------
+    t : ndarray, shape (n_el + 1,)
+        Element boundary times, from 0.
+    h : ndarray, shape (n_el,)
+    t_stages : ndarray, shape (n_el, n_s)
+    active : list of frozenset
+        Active regions of each element (`active_sets`).
+    switch_times : ndarray
+        Boundaries where the active set changes (`switch_times_of`).
+    """
+
+    t: np.ndarray
+    h: np.ndarray
+    t_stages: np.ndarray
+    active: list[frozenset[int]]
+    switch_times: np.ndarray
+
+
+def grid_of(h: np.ndarray, theta: np.ndarray, c: Sequence[float] | np.ndarray) -> Grid:
+    """The grid of elements of lengths ``h`` (n_el,) with stage weights ``theta``
+    (n_el, n_s, n_theta) of an RK method with nodes ``c``."""
+    h = np.asarray(h, dtype=float).ravel()
+    t, t_stages = element_times(h, c)
+    sets = active_sets(theta)
+    return Grid(t, h, t_stages, sets, switch_times_of(t, sets))
+
+
+@dataclass(frozen=True)
+class StageStates:
+    """States a solver tried at stage points, with their times and controls
+    (what `failure_hint` checks).
+
+    Attributes
+    ----------
+    x : ndarray, shape (n, n_x)
+    t : ndarray, shape (n,)
+    u : ndarray, shape (n, n_u)
+    """
+
+    x: np.ndarray
+    t: np.ndarray
+    u: np.ndarray
+
+
+def failure_hint(
+    finite: Callable[..., str | None],
+    p: np.ndarray,
+    tried: Iterable[StageStates],
+    discretization: DiscretizationOptions,
+    where: Callable[[float], str],
+) -> str:
+    """What the message of a failed solve adds (simulation steps and OCPs alike).
+
+    The first model expression that is not finite (NaN) at a stage state
+    the solver tried (``finite`` is the model's `fesd.model.FiniteCheck`,
+    ``p`` the model parameters; points in the order of ``tried``), as
+    ``"; <where(t)>, <expression>"``; else a known limitation of the
+    scheme, if one applies; else ``""``.
+    """
+    for states in tried:
+        for x, t, u in zip(states.x, states.t, states.u, strict=True):
+            undefined = finite(x, u, p, t=t, nan_only=True)
+            if undefined is not None:
+                return f"; {where(t)}, {undefined}"
+    if discretization.fesd and discretization.scheme == "lobatto_iiic":
+        return f" (possibly a known limitation: {LOBATTO_IIIC_LIMITATION})"
+    return ""
+
+
+#: The kinds of a `SurfaceChange` (those of `fesd.reference.ReferenceEvent`).
+SWITCH_KINDS = ("crossing", "slide_start", "slide_end")
+
+
+@dataclass(frozen=True)
+class SurfaceChange:
+    """How one switching function changed at a switch.
+
+    Attributes
+    ----------
+    surface : int
+        Index ``j`` of the switching function ``c_j`` among all of the
+        model's (its subsystems in order).
+    kind : str or None
+        ``"crossing"`` (the active regions were on one side of ``c_j = 0``
+        and are on the other), ``"slide_start"`` (one side to both: a
+        sliding mode on ``c_j = 0`` starts), ``"slide_end"`` (both sides to
+        one: it ends); None for any other change (several regions of a
+        subsystem at once).
+    """
+
+    surface: int
+    kind: str | None
+
+
+@dataclass(frozen=True)
+class SwitchEvent:
+    """A switch of a discrete solution (`Trajectory.events`).
+
+    Attributes
+    ----------
+    t : float
+        Its time: the element boundary where the active set changes.
+    changes : tuple of SurfaceChange
+        The switching functions that changed there, and how (empty where the
+        model is not known).
+    """
+
+    t: float
+    changes: tuple[SurfaceChange, ...]
+
+
+def _change_kind(before: set[int], after: set[int]) -> str | None:
+    """The kind of change of the signs ``S_ij`` of the active regions of one function."""
+    if len(before) == 1 and len(after) == 1:
+        return "crossing"
+    if len(before) == 1 and len(after) == 2:
+        return "slide_start"
+    if len(before) == 2 and len(after) == 1:
+        return "slide_end"
+    return None
+
+
+@dataclass(frozen=True)
+class ElementPoints:
+    """The computed points of every element of a trajectory, in time order
+    (`Trajectory.element_points`).
+
+    Per element: its left boundary, its stage points at nodes distinct from
+    the boundaries and from each other, and its right boundary. Where a
+    stage node repeats or coincides with a boundary (Radau's ``c = 1``,
+    Lobatto's ``c = 0``, RK4's ``c = 1/2`` twice) the first of them is kept
+    and the boundary value wins: a repeated node's stage values are
+    intermediate predictions, not the solution.
+
+    Attributes
+    ----------
+    t : ndarray, shape (n_el, m)
+        Their times (the stored times, bit for bit).
+    x : ndarray, shape (n_el, m, n_x)
+        Their states (the stored states).
+    tau : ndarray, shape (n_el, m)
+        Their place in the element, ``(t - t_n) / h_n``, from 0 to 1.
+    collapsed : ndarray of bool, shape (n_el,)
+        Elements of (about) zero length (`COLLAPSED_RELATIVE`): no interior.
+    """
+
+    t: np.ndarray
+    x: np.ndarray
+    tau: np.ndarray
+    collapsed: np.ndarray
+
+
+class Trajectory:
+    """What `SimResult` and `OcpResult` share: a discrete solution on a grid of elements.
+
+    The grid (`grid_of`), dense output between the computed points
+    (`evaluate`, as SciPy's ``OdeResult.sol`` or diffrax's
+    ``Solution.evaluate``) and the switches with what changed at each
+    (`events`).
+    """
+
+    t: np.ndarray
+    x: np.ndarray
+    h: np.ndarray
+    t_stages: np.ndarray
+    x_stages: np.ndarray
+    theta: np.ndarray
+    switch_times: np.ndarray
+    tableau: ButcherTableau | None
+
+    @property
+    def dense_is_polynomial(self) -> bool:
+        """Whether `evaluate` gives the collocation polynomial of each element (the
+        tableau is a collocation method) rather than straight lines."""
+        return self.tableau is not None and self.tableau.is_collocation
+
+    def element_points(self) -> ElementPoints:
+        """The computed points of each element (its boundaries and distinct stage points)."""
+        t = np.asarray(self.t, dtype=float)
+        n_el = len(t) - 1
+        x = np.asarray(self.x, dtype=float).reshape(len(t), -1)
+        n_x = x.shape[1]
+        if n_el < 1:
+            return ElementPoints(
+                np.zeros((0, 2)), np.zeros((0, 2, n_x)), np.zeros((0, 2)), np.zeros(0, dtype=bool)
+            )
+        ts = np.asarray(self.t_stages, dtype=float).reshape(n_el, -1)
+        xs = np.asarray(self.x_stages, dtype=float).reshape(n_el, ts.shape[1], n_x)
+        h = np.diff(t)
+        collapsed = h <= COLLAPSED_RELATIVE * float(np.max(h, initial=0.0))
+        times = np.concatenate([t[:-1, None], t[1:, None], ts], axis=1)
+        values = np.concatenate([x[:-1, None], x[1:, None], xs], axis=1)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            tau = (times - t[:-1, None]) / h[:, None]
+        tau[:, 0], tau[:, 1] = 0.0, 1.0
+        # The nodes kept: from the longest element (the same pattern in all; the
+        # rounding of its stage times is the least).
+        ref = tau[int(np.argmax(h))]
+        _, first = np.unique(np.round(ref, 10), return_index=True)
+        order = first[np.argsort(ref[first])]
+        return ElementPoints(times[:, order], values[:, order], tau[:, order], collapsed)
+
+    def evaluate(self, t: float | np.ndarray) -> np.ndarray:
+        """The state at the times ``t``: the dense output of the discrete solution.
+
+        Within an element: with a collocation tableau (`dense_is_polynomial`)
+        the polynomial through its computed points (`element_points`: the
+        boundaries and the stage points lie on the element's collocation
+        polynomial of degree ``n_s``, the method's own continuous solution,
+        whose error is of order ``h^(n_s + 1)`` between the points);
+        otherwise (Lobatto IIIC, RK4, a result without a tableau) straight
+        lines between them. An element of about zero length
+        (`COLLAPSED_RELATIVE`) is the line between its boundaries. At an
+        element boundary or a stage point (its stored time) the value is the
+        stored state, bit for bit; a boundary time gives the boundary state
+        from either side.
+
+        Parameters
+        ----------
+        t : float or array_like
+            Times in ``[t[0], t[-1]]`` (the result's horizon).
+
+        Returns
+        -------
+        ndarray
+            Shape (n_x,) for a scalar ``t``, else ``(*t.shape, n_x)``.
+
+        Raises
+        ------
+        ValueError
+            ``t`` is not finite or outside the horizon.
+        """
+        q = np.asarray(t, dtype=float)
+        grid = np.asarray(self.t, dtype=float)
+        lo, hi = float(grid[0]), float(grid[-1])
+        bad = ~np.isfinite(q) | (q < lo) | (q > hi)
+        if np.any(bad):
+            first = float(q.ravel()[np.flatnonzero(bad.ravel())[0]])
+            raise ValueError(
+                f"t: expected times in the horizon [{lo:.17g}, {hi:.17g}] of the result, "
+                f"got {first!r}"
+            )
+        flat = q.ravel()
+        n_x = np.asarray(self.x).reshape(len(grid), -1).shape[1]
+        if len(grid) < 2:
+            out = np.broadcast_to(np.asarray(self.x, dtype=float).reshape(1, n_x), (flat.size, n_x))
+            return out.reshape(*q.shape, n_x).copy()
+        pts = self.element_points()
+        n_el = len(grid) - 1
+        elem = np.clip(np.searchsorted(grid, flat, side="right") - 1, 0, n_el - 1)
+        h = np.diff(grid)[elem]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            tau = np.where(h > 0, (flat - grid[elem]) / h, 0.0)
+        nodes, values = pts.tau[elem], pts.x[elem]  # (m_q, m), (m_q, m, n_x)
+        if self.dense_is_polynomial:
+            # Lagrange basis of each element's nodes at tau: exactly 1 and 0 at the nodes.
+            eye = np.eye(nodes.shape[1], dtype=bool)[None]
+            gaps = np.where(eye, 1.0, nodes[:, :, None] - nodes[:, None, :])  # (m_q, m, m)
+            basis = np.where(eye, 1.0, (tau[:, None] - nodes)[:, None, :] / gaps).prod(axis=2)
+            out = np.einsum("qm,qmx->qx", basis, values)
+        else:
+            # The segment between the nodes around tau (nodes ascend from 0).
+            seg = np.minimum((tau[:, None] >= nodes[:, 1:]).sum(axis=1), nodes.shape[1] - 2)
+            rows = np.arange(flat.size)
+            a, b = nodes[rows, seg], nodes[rows, seg + 1]
+            w = ((tau - a) / (b - a))[:, None]
+            out = (1.0 - w) * values[rows, seg] + w * values[rows, seg + 1]
+        gone = pts.collapsed[elem]
+        if np.any(gone):
+            w = tau[gone, None]
+            out[gone] = (1.0 - w) * values[gone, 0] + w * values[gone, -1]
+        # The stored values at the stored times, bit for bit.
+        hit = flat[:, None] == pts.t[elem]
+        on = hit.any(axis=1)
+        out[on] = values[on, hit[on].argmax(axis=1)]
+        return out.reshape(*q.shape, n_x)
+
+    def events(self, model: FilippovModel | None = None) -> list[SwitchEvent]:
+        """The switches (``switch_times``), with what changed at each.
+
+        At each switch the active regions of the elements on either side
+        (the nearest that have not collapsed, as in `switch_times_of`) are
+        compared: switching function ``c_j`` changed where the signs
+        ``S_ij`` of its subsystem's active regions differ (see
+        `SurfaceChange`). Without the ``model`` only the times are known.
+
+        Raises
+        ------
+        ValueError
+            The model has another number of Filippov weights than the result.
+        """
+        times = np.asarray(self.switch_times, dtype=float).ravel()
+        if times.size == 0:
+            return []
+        t = np.asarray(self.t, dtype=float)
+        theta = np.asarray(self.theta, dtype=float)
+        if model is None or theta.size == 0:
+            return [SwitchEvent(float(ts), ()) for ts in times]
+        if theta.shape[2] != model.n_theta:
+            raise ValueError(
+                f"model: has {model.n_theta} Filippov weights, the result {theta.shape[2]}"
+            )
+        blocks, col, fun = [], 0, 0
+        for sub in model.subsystems:
+            blocks.append((col, fun, np.asarray(sub.S)))
+            col, fun = col + sub.n_f, fun + sub.n_c
+        sets = active_sets(theta)
+        h = np.diff(t)
+        kept = [n for n in range(len(sets)) if h[n] > COLLAPSED_RELATIVE * float(np.max(h))]
+        events = []
+        for a, b in zip(kept, kept[1:], strict=False):
+            if sets[a] == sets[b] or not np.any(np.isclose(times, t[b], rtol=0, atol=1e-12)):
+                continue
+            changes = []
+            for col, fun, S in blocks:
+                rows = range(col, col + S.shape[0])
+                for j in range(S.shape[1]):
+                    before = {int(S[i - col, j]) for i in rows if i in sets[a]}
+                    after = {int(S[i - col, j]) for i in rows if i in sets[b]}
+                    if before != after:
+                        changes.append(SurfaceChange(fun + j, _change_kind(before, after)))
+            events.append(SwitchEvent(float(t[b]), tuple(changes)))
+        return events
 
 
 _NONFINITE = {"inf": math.inf, "-inf": -math.inf, "nan": math.nan}
@@ -234,6 +594,11 @@ class _Saved:
     _NESTED: ClassVar[dict[str, type]] = {}
 
     def _encode(self, name: str, value: Any) -> Any:
+        if name == "tableau":
+            if value is None:
+                return None
+            arrays = {k: np.asarray(getattr(value, k)).tolist() for k in ("A", "b", "c")}
+            return {"name": value.name, "order": value.order, **arrays}
         if name in self._RECORDS:
             return [{k: _plain(v) for k, v in asdict(r).items()} for r in value]
         if name in self._FLOATS:
@@ -242,6 +607,11 @@ class _Saved:
 
     @classmethod
     def _decode(cls, name: str, value: Any) -> Any:
+        if name == "tableau":
+            try:
+                return None if value is None else ButcherTableau(**value)
+            except (TypeError, ValueError) as err:
+                raise ValueError("tableau: expected name, order, A, b and c") from err
         if name in cls._RECORDS:
             record = cls._RECORDS[name]
             floats = {f.name for f in fields(record) if f.type in ("float", float)}
@@ -449,7 +819,7 @@ class Sensitivities:
 
 
 @dataclass(frozen=True)
-class SimResult(Outcome, _Saved):
+class SimResult(Trajectory, Outcome, _Saved):
     """Result of `fesd.simulate`.
 
     Attributes
@@ -484,6 +854,14 @@ class SimResult(Outcome, _Saved):
         ``simulate(..., sensitivities=True)``.
     sensitivities : Sensitivities or None
         The same for every element boundary, stage and step size.
+    tableau : ButcherTableau or None
+        The Runge--Kutta method of the steps (for `evaluate`: whether the
+        stage values lie on a collocation polynomial); None in a result
+        saved before results kept it.
+
+    ``evaluate(t)`` gives the state at any time of the horizon (dense
+    output), ``events(model)`` the switches with what changed at each (see
+    `Trajectory`).
 
     ``save(path)`` / ``SimResult.load(path)`` (``.npz`` or ``.json``),
     ``to_dict()`` / ``SimResult.from_dict(d)``, ``to_npz`` / ``from_npz``.
@@ -510,6 +888,7 @@ class SimResult(Outcome, _Saved):
     build_time: float
     solve_time: float
     sensitivities: Sensitivities | None = None
+    tableau: ButcherTableau | None = None
 
     @property
     def dx_dx0(self) -> np.ndarray | None:
@@ -579,7 +958,7 @@ class SimResult(Outcome, _Saved):
 
 
 @dataclass(frozen=True)
-class OcpResult(Outcome, _Saved):
+class OcpResult(Trajectory, Outcome, _Saved):
     """Result of `fesd.Ocp.solve`.
 
     Attributes
@@ -624,7 +1003,9 @@ class OcpResult(Outcome, _Saved):
     ``to_dict()`` / ``OcpResult.from_dict(d)``, ``to_npz`` / ``from_npz``.
     ``value(expr)`` evaluates an expression of the problem's ``x``, ``u``,
     ``p`` (and ``T``) on the solution (a result of `fesd.Ocp.solve` in this
-    session: a loaded one has no symbols).
+    session: a loaded one has no symbols). ``evaluate(t)`` gives the state
+    at any time of the horizon (dense output), ``events(model)`` the
+    switches with what changed at each (see `Trajectory`).
     """
 
     _ARRAYS: ClassVar[tuple[str, ...]] = (
@@ -646,23 +1027,6 @@ class OcpResult(Outcome, _Saved):
         "nlp_stats": NlpSolveStats,
         "branch_stats": NlpSolveStats,
     }
-
-    def _encode(self, name: str, value: Any) -> Any:
-        if name == "tableau":
-            if value is None:
-                return None
-            arrays = {k: np.asarray(getattr(value, k)).tolist() for k in ("A", "b", "c")}
-            return {"name": value.name, "order": value.order, **arrays}
-        return super()._encode(name, value)
-
-    @classmethod
-    def _decode(cls, name: str, value: Any) -> Any:
-        if name == "tableau":
-            try:
-                return None if value is None else ButcherTableau(**value)
-            except (TypeError, ValueError) as err:
-                raise ValueError("tableau: expected name, order, A, b and c") from err
-        return super()._decode(name, value)
 
     t: np.ndarray
     x: np.ndarray

@@ -10,7 +10,6 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
-from fesd.discretization import LOBATTO_IIIC_LIMITATION
 from fesd.mpcc import BranchNlp, HomotopyOptions, HomotopySolver, NlpSolveStats
 from fesd.optimal_control.options import FreeTime
 from fesd.optimal_control.transcription import (
@@ -20,7 +19,14 @@ from fesd.optimal_control.transcription import (
     initial_guess,
 )
 from fesd.progress import Progress
-from fesd.results import OcpResult, active_sets, switch_times_of
+from fesd.results import (
+    OcpResult,
+    StageStates,
+    active_sets,
+    element_times,
+    failure_hint,
+    grid_of,
+)
 from fesd.status import Status
 
 # Relative slack by which a branch NLP may exceed the cost of the relaxed point
@@ -188,21 +194,14 @@ class OcpSolver:
         """What a failed solve's message adds: a model expression that is not finite
         at a stage of ``w`` (``what`` it is), or a known limitation of the scheme."""
         _, xs, _, h, u, _, _ = self.tr._readout(w, p)
-        n_fe = self.tr.data.discretization.n_elements
-        tab = self.tr.data.discretization.tableau
-        t = np.concatenate([[0.0], np.cumsum(h.ravel())])
-        for i, x in enumerate(xs):
-            n, stage = divmod(i, tab.n_stages)
-            t_i = t[n] + tab.c[stage] * h.ravel()[n]
-            undefined = self.tr._finite(
-                x, u[n // n_fe], self.tr.p_model_of(p), t=t_i, nan_only=True
-            )
-            if undefined is not None:
-                return f"; at t = {t_i:.6g} of {what}, {undefined}"
         d = self.tr.data.discretization
-        if d.fesd and d.scheme == "lobatto_iiic":
-            return f" (possibly a known limitation: {LOBATTO_IIIC_LIMITATION})"
-        return ""
+        _, t_stages = element_times(h, d.tableau.c)
+        # The control of each stage: that of its element's interval.
+        interval = np.repeat(np.arange(t_stages.shape[0]) // d.n_elements, d.tableau.n_stages)
+        tried = [StageStates(xs, t_stages.ravel(), u[interval])]
+        return failure_hint(
+            self.tr._finite, self.tr.p_model_of(p), tried, d, lambda t: f"at t = {t:.6g} of {what}"
+        )
 
     def _diagnosis(self, w: np.ndarray, p: np.ndarray) -> str:
         """What a failed solve's message adds about the problem: the variables that
@@ -386,22 +385,30 @@ class OcpSolver:
             equal = equal | missing
         return w_b, status, iterations
 
-    def _result(self, w, p, status, message, stats, polished, run, t_start) -> OcpResult:
+    def _result(
+        self,
+        w: np.ndarray,
+        p: np.ndarray,
+        status: Status,
+        message: str,
+        stats: tuple[NlpSolveStats, ...],
+        polished: bool,
+        run: _Run,
+        t_start: float,
+    ) -> OcpResult:
         xb, xs, theta, h, u, cost, T = self.tr._readout(w, p)
         d = self.tr.data.discretization
         n_s = d.tableau.n_stages
-        t = np.concatenate([[0.0], np.cumsum(h.ravel())])
-        h = h.ravel()
-        theta = theta.reshape(len(h), n_s, -1)
-        sets = active_sets(theta)
-        t_stages = t[:-1, None] + h[:, None] * np.asarray(d.tableau.c)[None, :]
+        n_el = h.size
+        theta = theta.reshape(n_el, n_s, -1)
+        grid = grid_of(h, theta, d.tableau.c)
         comp = self.tr.mpcc_exact.complementarity_residual(w, p)
         result = OcpResult(
-            t=t,
+            t=grid.t,
             x=xb,
-            h=h,
-            t_stages=t_stages,
-            x_stages=xs.reshape(len(h), n_s, -1),
+            h=grid.h,
+            t_stages=grid.t_stages,
+            x_stages=xs.reshape(n_el, n_s, -1),
             theta=theta,
             u=u,
             t_controls=np.linspace(0.0, float(T[0, 0]), self.tr.data.n_intervals + 1),
@@ -409,7 +416,7 @@ class OcpSolver:
             cost=float(cost[0, 0]),
             comp_residual=comp,
             constraint_violation=self.tr.mpcc_exact.constraint_violation(w, p),
-            switch_times=switch_times_of(t, sets)
+            switch_times=grid.switch_times
             if self.tr.data.options.method != "smoothing"
             else np.zeros(0),
             status=status,

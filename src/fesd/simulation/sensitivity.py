@@ -73,11 +73,10 @@ class StepChain:
         if key not in self._pieces:
             mpcc = problem.mpcc
             # Readout outputs and their Jacobians in (w, q), vectorised column by column.
-            outs = problem.readout_function(mpcc.w, mpcc.p)
-            names = problem.READOUT
+            outs = problem.readout_function(w=mpcc.w, q=mpcc.p)
             wanted = ("x", "h", "x_stages")
-            shapes = {name: outs[names.index(name)].shape for name in wanted}
-            vec = ca.vertcat(*[ca.vec(outs[names.index(name)]) for name in wanted])
+            shapes = {name: outs[name].shape for name in wanted}
+            vec = ca.vertcat(*[ca.vec(outs[name]) for name in wanted])
             sizes = [int(np.prod(shapes[n])) for n in wanted]
             offsets = dict(zip(wanted, np.cumsum([0, *sizes[:-1]]).tolist(), strict=True))
             readout_jac = NumericFunction(

@@ -17,7 +17,7 @@ from __future__ import annotations
 import threading
 import time
 import weakref
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import casadi as ca
 import numpy as np
@@ -41,11 +41,82 @@ from fesd.reformulation import ReformulationFactory, StewartReformulation, refor
 from fesd.results import ACTIVE_THRESHOLD
 from fesd.simulation.options import COMPILE_AFTER, SimulationOptions
 
-#: What a step's exit conditions need to know of the previous step's last
-#: element (fields of `BoundaryPoint`).
-BEFORE = ("side_end", "side_sum", "point_sum")
+
+@dataclass(frozen=True)
+class LastElement:
+    """What a step's exit conditions need to know of the previous step's last element
+    (fields of `BoundaryPoint` of the same names).
+
+    Attributes
+    ----------
+    side_end, side_sum, point_sum : ndarray, shape (n_side,)
+        The stage side at the element's last stage, its stage sum and the
+        stage sum of the point side (see `fesd.discretization.BoundaryPoint`).
+    """
+
+    side_end: np.ndarray
+    side_sum: np.ndarray
+    point_sum: np.ndarray
+
+
+#: The fields of `LastElement`, in order (step parameters ``start.<name>``).
+BEFORE = tuple(f.name for f in fields(LastElement))
 #: What a result reports per stage (`Reformulation.stage_outputs`, `SimResult` fields).
 REPORTED = ("theta", "lam", "mu")
+
+
+@dataclass(frozen=True)
+class StepReadout:
+    """What a guess or solution of one step says (`StepProblem.readout`).
+
+    Attributes
+    ----------
+    x : ndarray, shape (n_fe + 1, n_x)
+        States at the element boundaries, from the step's start.
+    h : ndarray, shape (n_fe,)
+        Element lengths.
+    x_stages : ndarray, shape (n_fe * n_s, n_x)
+        Stage states, element by element.
+    theta, lam : ndarray, shape (n_fe * n_s, n_theta)
+        Filippov weights and multipliers per stage (`REPORTED`).
+    mu : ndarray, shape (n_fe * n_s, n_subsystems)
+    side, point : ndarray, shape (n_fe * n_s, n_side)
+        The stage and point sides of the reformulation per stage.
+    point_start : ndarray, shape (n_side,)
+        The point side of the step's start point.
+    last : LastElement
+        The step's last element as the next step's exit conditions see it.
+    """
+
+    x: np.ndarray
+    h: np.ndarray
+    x_stages: np.ndarray
+    theta: np.ndarray
+    lam: np.ndarray
+    mu: np.ndarray
+    side: np.ndarray
+    point: np.ndarray
+    point_start: np.ndarray
+    last: LastElement
+
+    @classmethod
+    def of(cls, values) -> StepReadout:
+        """From the outputs of `StepProblem.readout_function` (in `StepProblem.READOUT` order)."""
+        xb, h, xs, theta, lam, mu, side, point, point_start, *before = values
+        return cls(
+            x=xb,
+            h=h.ravel(),
+            x_stages=xs,
+            theta=theta,
+            lam=lam,
+            mu=mu,
+            side=side,
+            point=point,
+            point_start=point_start.ravel(),
+            last=LastElement(*(v.ravel() for v in before)),
+        )
+
+
 #: Starting value of the multipliers of regions a switch guess makes inactive.
 _INACTIVE_FLOOR = 1e-6
 
@@ -142,7 +213,8 @@ class _SwitchCandidate:
 class StepProblem:
     """The MPCC of one integration step, built once and solved repeatedly."""
 
-    #: Names of the `readout_function` outputs, in order (`readout` keys).
+    #: Names of the `readout_function` outputs, in order (the fields of `StepReadout`,
+    #: its `LastElement` flattened).
     READOUT = ("x", "h", "x_stages", *REPORTED, "side", "point", "point_start", *BEFORE)
 
     def __init__(
@@ -214,7 +286,12 @@ class StepProblem:
         def per_stage(rows: list[ca.SX]) -> ca.SX:
             return ca.horzcat(*rows).T if rows else ca.SX(0, 1)
 
-        #: ``(w, q) ->`` the outputs named in `READOUT`.
+        per_name = {name: per_stage([r[name] for r in reported]) for name in REPORTED}
+        #: Per `REPORTED` name: its entries per stage (columns of that `readout` array;
+        #: a step-form model too large to enumerate its regions reports the weights
+        #: of the two sides of each surface).
+        self.stage_widths = {name: int(v.size2()) for name, v in per_name.items()}
+        #: ``(w, q) ->`` the outputs named in `READOUT` (`StepReadout.of` reads them).
         self.readout_function = ca.Function(
             "readout",
             [b.variables.w, b.parameters.p],
@@ -222,12 +299,14 @@ class StepProblem:
                 iv.boundary_states(),
                 iv.step_sizes(),
                 iv.stage_states(),
-                *[per_stage([r[name] for r in reported]) for name in REPORTED],
+                *per_name.values(),
                 per_stage([ref.stage_side(st.alg) for st in stages]),
                 per_stage([ref.point_side(st.alg) for st in stages]),
                 ref.point_side(start.alg).T,
                 *[no_side if last is None else getattr(last, name) for name in BEFORE],
             ],
+            ["w", "q"],
+            list(self.READOUT),
         )
         self._readout = NumericFunction(self.readout_function, keep_shape=True)
         reg = b.variables
@@ -354,7 +433,7 @@ class StepProblem:
 
     def solve_predicted(
         self, w0: np.ndarray, pvec: np.ndarray
-    ) -> tuple[np.ndarray, int, float, dict[str, np.ndarray]] | None:
+    ) -> tuple[np.ndarray, int, float, StepReadout] | None:
         """A predicted step in one call (`predicted_function`), if that solves it.
 
         Returns ``(w, newton_iterations, comp_residual, readout)`` where the
@@ -373,21 +452,21 @@ class StepProblem:
         w, iters, _res, _viol, comp, _acc, *read = [
             flat[a:b].reshape(shape, order="F") for a, b, shape in layout
         ]
-        return w.ravel(), int(iters[0, 0]), float(comp[0, 0]), self._readout_dict(read)
+        return w.ravel(), int(iters[0, 0]), float(comp[0, 0]), StepReadout.of(read)
 
     def parameters(
         self,
         x0: np.ndarray,
         u: np.ndarray,
         p: np.ndarray,
-        before: dict[str, np.ndarray] | None = None,
+        before: LastElement | None = None,
         control_jump: bool = True,
         t0: float = 0.0,
     ) -> np.ndarray:
         """Parameter vector of a step starting at ``x0`` at time ``t0``.
 
         ``before``: the previous step's last element as seen by this step's
-        exit conditions (`readout` entries named in ``BEFORE``); ``None`` at
+        exit conditions (`StepReadout.last` of its readout); ``None`` at
         the initial time, where nothing precedes the step. ``control_jump``:
         whether the control changes at the step's start. ``t0`` matters only for
         a time-dependent model.
@@ -401,7 +480,7 @@ class StepProblem:
             out[self._param_slices["t0"]] = t0
         if before is not None:
             for name in BEFORE:
-                out[self._param_slices[f"start.{name}"]] = before[name]
+                out[self._param_slices[f"start.{name}"]] = getattr(before, name)
         for name, value in self.reformulation.point_values(x0, self.model.with_time(p, t0)).items():
             out[self._param_slices[f"start.{name}"]] = value
         return out
@@ -438,7 +517,7 @@ class StepProblem:
 
     def active_sets(self, w: np.ndarray, pvec: np.ndarray) -> list[frozenset[int]]:
         """Active entries per group at the last stage of a guess or solution ``w``."""
-        side = self.readout(w, pvec)["side"][-1]
+        side = self.readout(w, pvec).side[-1]
         return self.reformulation.active_sets(side, ACTIVE_THRESHOLD)
 
     def last_stage(self, w: np.ndarray) -> dict[str, np.ndarray]:
@@ -462,7 +541,7 @@ class StepProblem:
         """
         out = self.readout(failed_w, pvec)
         options = self.reformulation.switch_options(
-            active, out["side"].min(axis=0), out["point"].min(axis=0), self.simulation.newton_tol
+            active, out.side.min(axis=0), out.point.min(axis=0), self.simulation.newton_tol
         )
         # Per group that wants to switch: (first time a sign goes wrong, group, new sets).
         changes = [
@@ -515,12 +594,12 @@ class StepProblem:
         if first.boundary >= n_fe - 1:
             return []
         out = self.readout(solved_w, pvec)
-        h_sol = out["h"]
+        h_sol = out.h
         later = slice(first.boundary * n_s, None)
         options = self.reformulation.switch_options(
             first.sets,
-            out["side"][later].min(axis=0),
-            out["point"][later].min(axis=0),
+            out.side[later].min(axis=0),
+            out.point[later].min(axis=0),
             self.simulation.newton_tol,
         )
         # Stage times of the solution, and the first wrong sign after the first switch.
@@ -532,7 +611,7 @@ class StepProblem:
         ref = self.reformulation
         candidates = []
         for option in options:
-            signal = _wrong_sign(option.entering, option.leaving, out["point"], out["side"])
+            signal = _wrong_sign(option.entering, option.leaving, out.point, out.side)
             crossing = _first_wrong_sign(t_stage[later], signal[later])
             if crossing is None or crossing[0] == 0:
                 continue
@@ -540,7 +619,7 @@ class StepProblem:
             for new in option.sets:
                 sets = list(first.sets)
                 sets[option.group] = new
-                after = ref.switch_guess(x, p, sets, first.sets, out["side"][-1], _INACTIVE_FLOOR)
+                after = ref.switch_guess(x, p, sets, first.sets, out.side[-1], _INACTIVE_FLOOR)
                 for boundary in range(first.boundary + 1, n_fe):
                     h = h_sol.copy()
                     n_mid, n_end = boundary - first.boundary, n_fe - boundary
@@ -566,7 +645,7 @@ class StepProblem:
 
     def _switch_time_estimate(
         self,
-        out: dict[str, np.ndarray],
+        out: StepReadout,
         pvec: np.ndarray,
         entering: np.ndarray,
         leaving: np.ndarray,
@@ -581,11 +660,11 @@ class StepProblem:
         )
         # At the start: the point side of the initial state, and the stage side the
         # previous step ended with (an exit just after a step start is common).
-        point = np.vstack([out["point_start"], out["point"]])
+        point = np.vstack([out.point_start, out.point])
         side_start = pvec[self._param_slices["start.side_end"]]
         if not np.any(side_start):  # initial time: nothing before the step
-            side_start = out["side"][0]
-        side = np.vstack([side_start, out["side"]])
+            side_start = out.side[0]
+        side = np.vstack([side_start, out.side])
         crossing = _first_wrong_sign(t, _wrong_sign(entering, leaving, point, side))
         if crossing is None:
             return 0.5 * self.step_length
@@ -632,23 +711,9 @@ class StepProblem:
             )
         return self._half
 
-    def readout(self, w: np.ndarray, pvec: np.ndarray) -> dict[str, np.ndarray]:
-        """Of a guess or solution ``w``: boundary and stage states ``x``, ``x_stages``,
-        step sizes ``h``, what a result reports per stage (`REPORTED`), the stage
-        and point sides per stage (``side``, ``point``), the point side of the
-        start point (``point_start``) and the `BEFORE` entries of the last element."""
-        return self._readout_dict(self._readout(w, pvec))
-
-    @staticmethod
-    def _readout_dict(values) -> dict[str, np.ndarray]:
-        xb, h, xs, *rest = values
-        n = len(REPORTED)
-        reported, (side, point, point_start), before = rest[:n], rest[n : n + 3], rest[n + 3 :]
-        out = {"x": xb, "h": h.ravel(), "x_stages": xs}
-        out.update(zip(REPORTED, reported, strict=True))
-        out.update(side=side, point=point, point_start=point_start.ravel())
-        out.update({name: v.ravel() for name, v in zip(BEFORE, before, strict=True)})
-        return out
+    def readout(self, w: np.ndarray, pvec: np.ndarray) -> StepReadout:
+        """What a guess or solution ``w`` of the step with parameters ``pvec`` says."""
+        return StepReadout.of(self._readout(w, pvec))
 
 
 def _memoize_point_values(reformulation) -> None:

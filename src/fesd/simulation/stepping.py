@@ -3,18 +3,50 @@
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
-from dataclasses import replace
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from fesd.discretization import LOBATTO_IIIC_LIMITATION
 from fesd.mpcc import branch_by_trend
 from fesd.progress import Progress
-from fesd.results import SimResult, StepStats, active_sets, switch_times_of
+from fesd.results import (
+    SimResult,
+    StageStates,
+    StepStats,
+    active_sets,
+    element_times,
+    failure_hint,
+    switch_times_of,
+)
 from fesd.simulation.sensitivity import StepChain
-from fesd.simulation.step_problem import BEFORE, StepProblem
+from fesd.simulation.step_problem import LastElement, StepProblem, StepReadout
 from fesd.status import Interrupted, Status
+
+
+@dataclass
+class _Run:
+    """Where a run is: the state, time and stage guess the next step starts from,
+    what the previous step's last element says, and what the run has collected."""
+
+    x: np.ndarray
+    trajectory: _Trajectory
+    chain: StepChain | None
+    alg: dict[str, np.ndarray] | None = None
+    before: LastElement | None = None
+    t_now: float = 0.0
+    stats: list[StepStats] = field(default_factory=list)
+    #: Steps that were split into shorter ones.
+    n_split: int = 0
+
+    def advance(self, problem: StepProblem, w: np.ndarray, out: StepReadout, p: np.ndarray) -> None:
+        """Start the next step at the end of the solved step (or part of one) ``w``."""
+        self.x = out.x[-1]
+        self.before = out.last
+        self.t_now += float(out.h.sum())
+        self.alg = problem.reformulation.next_stage_guess(
+            self.x, problem.model.with_time(p, self.t_now), problem.last_stage(w)
+        )
 
 
 def run_steps(
@@ -27,17 +59,10 @@ def run_steps(
     chain: StepChain | None = None,
 ) -> SimResult:
     opts = problem.simulation
-    model = problem.model
     n_steps = u.shape[0]
     t_start = time.perf_counter()
-    x = x0
-    alg = None
-    trajectory = _Trajectory(problem, x0, n_steps)
-    stats: list[StepStats] = []
+    run = _Run(x=x0, trajectory=_Trajectory(problem, x0, n_steps), chain=chain)
     status, message = Status.SOLVED, f"{n_steps} steps"
-    t_now = 0.0
-    before = None
-    n_split = 0
     # Steps done; a Ctrl-C (KeyboardInterrupt) ends the run with these (`Interrupted`).
     done = 0
     try:
@@ -46,86 +71,89 @@ def run_steps(
                 limit = opts.total_time_limit
                 status, message = Status.TIME_LIMIT, f"time limit of {limit} s reached at step {k}"
                 break
-            # The step, or its halves where it fails (see SimulationOptions.max_step_splits).
-            todo = [(problem, 0, k == 0 or not np.array_equal(u[k], u[k - 1]))]
-            failed = None
-            # Time of failed attempts of a split step: counted with the first half.
-            lost = 0.0
-            while todo:
-                step_problem, depth, jump = todo.pop()
-                undefined = step_problem.finite(x, u[k], p, t=t_now)
-                if undefined is not None:
-                    failed = (Status.FAILED, f"step {k} (t = {t_now:.6g}): {undefined}")
-                    break
-                if alg is None:
-                    alg = step_problem.reformulation.stage_guess(x, model.with_time(p, t_now))
-                step_t0 = time.perf_counter()
-                pvec = step_problem.parameters(x, u[k], p, before, control_jump=jump, t0=t_now)
-                w_guess = step_problem.guess(x, alg)
-                can_split = depth < opts.max_step_splits
-                w, step_stat, tried, nonfinite, out = _solve_step(
-                    step_problem, k, t_now, w_guess, pvec, can_split
-                )
-                step_stat = replace(step_stat, cpu_time=time.perf_counter() - step_t0 + lost)
-                lost = 0.0
-                if not step_stat.success:
-                    # Undefined where the solution goes: shorter steps go there too.
-                    if depth < opts.max_step_splits and not nonfinite:
-                        lost = step_stat.cpu_time
-                        # The second half continues the first: no control jump between them.
-                        half = step_problem.half()
-                        todo += [(half, depth + 1, False), (half, depth + 1, jump)]
-                        n_split += depth == 0
-                        continue
-                    stats.append(step_stat)
-                    text = f"step {k} (t = {t_now:.6g}): {step_stat.message}"
-                    text += _failure_hint(step_problem, [w, *tried], pvec, u[k], p)
-                    if depth:
-                        text += f" (also as {2**depth} steps of 1/{2**depth} the length)"
-                    failed = (step_stat.status, text)
-                    break
-                stats.append(step_stat)
-                if out is None:
-                    out = step_problem.readout(w, pvec)
-                trajectory.add(out)
-                if chain is not None:
-                    # A predicted step held its step sizes at the (equidistant) guess.
-                    predicted = step_stat.method == "predicted"
-                    held = step_problem.fixed_when_predicted if predicted else None
-                    chain.add_step(w, pvec, held, step_problem)
-                x = out["x"][-1]
-                before = {name: out[name] for name in BEFORE}
-                t_now += float(out["h"].sum())
-                alg = step_problem.reformulation.next_stage_guess(
-                    x, model.with_time(p, t_now), step_problem.last_stage(w)
-                )
+            failed = _step(problem, run, k, u, p)
             if failed is not None:
                 status, message = failed
                 break
             done = k + 1
             if report is not None:
                 elapsed = time.perf_counter() - t_start
-                report(Progress("simulate", "step", k + 1, n_steps, elapsed, t_now))
+                report(Progress("simulate", "step", k + 1, n_steps, elapsed, run.t_now))
     except KeyboardInterrupt:
         # Inside a step or in the progress callback: the result is the elements
         # done (a split step's finished halves included), raised with the interrupt;
         # no sensitivities, whose chain may stop mid-step.
-        result = _assemble(problem, trajectory, stats, Status.INTERRUPTED, "", build_time, t_start)
+        result = _assemble(problem, run, Status.INTERRUPTED, "", build_time, t_start)
         raise Interrupted(
             replace(
                 result, message=f"interrupted at step {done} of {n_steps}, t = {result.t[-1]:.6g}"
             )
         ) from None
-    if status.success and n_split:
-        message += f" ({n_split} split into shorter steps)"
+    if status.success and run.n_split:
+        message += f" ({run.n_split} split into shorter steps)"
     if report is not None:
         elapsed = time.perf_counter() - t_start
         note = "" if status.success else f"failed: {message}"
-        report(
-            Progress("simulate", "step", trajectory.n_pieces, n_steps, elapsed, t_now, note, True)
-        )
+        n_pieces = run.trajectory.n_pieces
+        report(Progress("simulate", "step", n_pieces, n_steps, elapsed, run.t_now, note, True))
     sens = None if chain is None else chain.result()
-    return _assemble(problem, trajectory, stats, status, message, build_time, t_start, sens)
+    return _assemble(problem, run, status, message, build_time, t_start, sens)
+
+
+def _step(
+    problem: StepProblem, run: _Run, k: int, u: np.ndarray, p: np.ndarray
+) -> tuple[Status, str] | None:
+    """Step ``k`` of the run, or its halves where it fails (see
+    `SimulationOptions.max_step_splits`); the status and message of a failure, else None."""
+    opts = problem.simulation
+    todo = [(problem, 0, k == 0 or not np.array_equal(u[k], u[k - 1]))]
+    # Time of failed attempts of a split step: counted with the first half.
+    lost = 0.0
+    while todo:
+        step_problem, depth, jump = todo.pop()
+        t_now = run.t_now
+        undefined = step_problem.finite(run.x, u[k], p, t=t_now)
+        if undefined is not None:
+            return Status.FAILED, f"step {k} (t = {t_now:.6g}): {undefined}"
+        if run.alg is None:
+            run.alg = step_problem.reformulation.stage_guess(
+                run.x, problem.model.with_time(p, t_now)
+            )
+        step_t0 = time.perf_counter()
+        pvec = step_problem.parameters(run.x, u[k], p, run.before, control_jump=jump, t0=t_now)
+        w_guess = step_problem.guess(run.x, run.alg)
+        can_split = depth < opts.max_step_splits
+        w, step_stat, tried, nonfinite, out = _solve_step(
+            step_problem, k, t_now, w_guess, pvec, can_split
+        )
+        step_stat = replace(step_stat, cpu_time=time.perf_counter() - step_t0 + lost)
+        lost = 0.0
+        if not step_stat.success:
+            # Undefined where the solution goes: shorter steps go there too.
+            if can_split and not nonfinite:
+                lost = step_stat.cpu_time
+                # The second half continues the first: no control jump between them.
+                half = step_problem.half()
+                todo += [(half, depth + 1, False), (half, depth + 1, jump)]
+                run.n_split += depth == 0
+                continue
+            run.stats.append(step_stat)
+            text = f"step {k} (t = {t_now:.6g}): {step_stat.message}"
+            text += _failure_hint(step_problem, [w, *tried], pvec, u[k], p)
+            if depth:
+                text += f" (also as {2**depth} steps of 1/{2**depth} the length)"
+            return step_stat.status, text
+        run.stats.append(step_stat)
+        if out is None:
+            out = step_problem.readout(w, pvec)
+        run.trajectory.add(out)
+        if run.chain is not None:
+            # A predicted step held its step sizes at the (equidistant) guess.
+            predicted = step_stat.method == "predicted"
+            held = step_problem.fixed_when_predicted if predicted else None
+            run.chain.add_step(w, pvec, held, step_problem)
+        run.advance(step_problem, w, out, p)
+    return None
 
 
 def _solve_step(
@@ -282,19 +310,20 @@ def _failure_hint(
 ) -> str:
     """What a failed step's message adds: a model expression that was not finite at a
     state the solver tried, or a known limitation of the scheme."""
-    tab = problem.options.tableau
-    for w in tried:
-        out = problem.readout(w, pvec)
-        starts = problem.start_time(pvec) + np.concatenate([[0.0], np.cumsum(out["h"])[:-1]])
-        t_stages = (starts[:, None] + out["h"][:, None] * np.asarray(tab.c)[None, :]).ravel()
-        for x, t in zip(out["x_stages"], t_stages, strict=True):
-            undefined = problem.finite(x, u, p, t=t, nan_only=True)
-            if undefined is not None:
-                return f"; at a stage state the solver tried, {undefined}"
-    opts = problem.options
-    if opts.fesd and opts.scheme == "lobatto_iiic":
-        return f" (possibly a known limitation: {LOBATTO_IIIC_LIMITATION})"
-    return ""
+    c = problem.options.tableau.c
+    t0 = problem.start_time(pvec)
+
+    def stage_states() -> Iterator[StageStates]:
+        # One readout per point tried, as the search reaches it.
+        for w in tried:
+            out = problem.readout(w, pvec)
+            t_stages = element_times(out.h, c, t0)[1].ravel()
+            yield StageStates(out.x_stages, t_stages, np.broadcast_to(u, (t_stages.size, len(u))))
+
+    def where(_t: float) -> str:
+        return "at a stage state the solver tried"
+
+    return failure_hint(problem.finite, p, stage_states(), problem.options, where)
 
 
 class _Trajectory:
@@ -309,19 +338,15 @@ class _Trajectory:
 
     def __init__(self, problem: StepProblem, x0: np.ndarray, n_steps: int) -> None:
         n_s = problem.options.tableau.n_stages
-        # Sizes as the reformulation reports them (a step-form model too large to
-        # enumerate its regions reports the weights of the two sides of each surface).
-        names = StepProblem.READOUT
-        n_th = problem.readout_function.size_out(names.index("theta"))[1]
-        n_sub = problem.readout_function.size_out(names.index("mu"))[1]
+        widths = problem.stage_widths
         # Per element, the trailing shape of every array.
-        self._shapes = {
+        self._shapes: dict[str, tuple[int, ...]] = {
             "x": (problem.model.n_x,),
             "h": (),
             "x_stages": (n_s, problem.model.n_x),
-            "theta": (n_s, n_th),
-            "lam": (n_s, n_th),
-            "mu": (n_s, n_sub),
+            "theta": (n_s, widths["theta"]),
+            "lam": (n_s, widths["lam"]),
+            "mu": (n_s, widths["mu"]),
         }
         # Room for every element of an unsplit run (split steps add elements);
         # "x" holds the initial state first, one row more.
@@ -335,15 +360,15 @@ class _Trajectory:
         #: Steps (or parts of split steps) added.
         self.n_pieces = 0
 
-    def add(self, out: dict[str, np.ndarray]) -> None:
+    def add(self, out: StepReadout) -> None:
         """Append the elements of one solved step (a `StepProblem.readout`)."""
-        n_fe = int(out["h"].size)
+        n_fe = int(out.h.size)
         lo, hi = self.n_elements, self.n_elements + n_fe
         if hi > self._capacity:
             self._grow(max(hi, 2 * self._capacity))
         for name, shape in self._shapes.items():
             rows = slice(lo + 1, hi + 1) if name == "x" else slice(lo, hi)
-            value = out["x"][1:] if name == "x" else out[name]
+            value = out.x[1:] if name == "x" else getattr(out, name)
             self._arrays[name][rows] = np.reshape(value, (n_fe, *shape))
         self.n_elements, self.n_pieces = hi, self.n_pieces + 1
 
@@ -365,30 +390,35 @@ class _Trajectory:
 
 
 def _assemble(
-    problem, trajectory, stats, status, message, build_time, t_start, sensitivities=None
+    problem: StepProblem,
+    run: _Run,
+    status: Status,
+    message: str,
+    build_time: float,
+    t_start: float,
+    sensitivities=None,
 ) -> SimResult:
     tab = problem.options.tableau
-    arrays = trajectory.arrays()
-    h, x, xs = arrays["h"], arrays["x"], arrays["x_stages"]
-    theta, lam, mu = arrays["theta"], arrays["lam"], arrays["mu"]
-    t = np.concatenate([[0.0], np.cumsum(h)])
-    t_stages = t[:-1, None] + h[:, None] * np.asarray(tab.c)[None, :]
+    arrays = run.trajectory.arrays()
+    h, theta = arrays["h"], arrays["theta"]
+    t, t_stages = element_times(h, tab.c)
     sets = active_sets(theta)
     return SimResult(
         t=t,
-        x=x,
+        x=arrays["x"],
         h=h,
         t_stages=t_stages,
-        x_stages=xs,
+        x_stages=arrays["x_stages"],
         theta=theta,
-        lam=lam,
-        mu=mu,
+        lam=arrays["lam"],
+        mu=arrays["mu"],
         active=sets,
         switch_times=switch_times_of(t, sets),
         status=status,
         message=message,
-        step_stats=tuple(stats),
+        step_stats=tuple(run.stats),
         build_time=build_time,
         solve_time=time.perf_counter() - t_start,
         sensitivities=sensitivities,
+        tableau=tab,
     )
