@@ -38,12 +38,18 @@ from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import Patch
 from matplotlib.transforms import blended_transform_factory
-from scipy.interpolate import BarycentricInterpolator
 
 from fesd._validate import is_int
 from fesd.model import FilippovModel
 from fesd.reference import ReferenceSolution
-from fesd.results import COLLAPSED_RELATIVE, OcpResult, SimResult, active_sets
+from fesd.results import (
+    COLLAPSED_RELATIVE,
+    OcpResult,
+    SimResult,
+    SurfaceChange,
+    SwitchEvent,
+    active_sets,
+)
 
 __all__ = [
     "METHOD_COLORS",
@@ -85,7 +91,11 @@ DISTANCE_FLOOR = 1e-16
 
 # Marker of each kind of switch event (the kinds of fesd.reference).
 _KIND_MARKERS = {"crossing": "D", "slide_start": "v", "slide_end": "^", None: "o"}
-_KIND_NAMES = {"crossing": "crossing", "slide_start": "slide starts", "slide_end": "slide ends"}
+_KIND_NAMES: dict[str | None, str] = {
+    "crossing": "crossing",
+    "slide_start": "slide starts",
+    "slide_end": "slide ends",
+}
 
 
 def region_color(j: int) -> tuple[float, float, float, float]:
@@ -221,7 +231,9 @@ def _stack_switch_labels(ax: Axes) -> None:
     )
     if len(labels) < 2:
         return
-    fig = ax.get_figure()
+    fig = ax.get_figure(root=True)
+    if fig is None:
+        return
     fig.draw_without_rendering()  # text extents need a renderer
     gap = _LABEL_GAP * fig.dpi / 72.0
     rows: list[list[tuple[float, float]]] = []  # per row: (x0, x1) in display units
@@ -275,7 +287,7 @@ def _fit_legend_below(fig: Figure, ax: Axes) -> None:
         lift = (overflow / fig.bbox.height) + slack
         if lift >= pos.height:
             return  # a legend taller than the figure: nothing to gain
-        ax.set_position([pos.x0, pos.y0 + lift, pos.width, pos.height - lift])
+        ax.set_position((pos.x0, pos.y0 + lift, pos.width, pos.height - lift))
 
 
 def _legend(ax: Axes, handles=None, *, outside: bool = True, **kwargs) -> None:
@@ -325,56 +337,46 @@ class _Curve:
 def _state_curve(result: SimResult | OcpResult, dense: int = N_POLY) -> _Curve:
     """The states of ``result`` through boundary and stage points of each element.
 
-    With a collocation tableau (``result.tableau.is_collocation``) each
-    element is drawn as the polynomial through its left boundary, stage
-    points and right boundary (the collocation polynomial: they lie on one
-    polynomial of degree ``n_s``), sampled at ``dense`` points; otherwise
-    straight segments join the points. Where a stage node repeats or
-    coincides with a boundary (Radau's ``c = 1``, Lobatto's ``c = 0``, RK4)
-    the boundary value is used: a repeated node's stage values are
-    intermediate predictions, not the solution.
+    With a collocation tableau (`Trajectory.dense_is_polynomial`) each
+    element is drawn as its collocation polynomial (`Trajectory.evaluate`)
+    at ``dense`` points and its computed points (`Trajectory.element_points`:
+    boundaries and distinct stage points, boundary values winning);
+    otherwise straight segments join the computed points.
     """
     t = np.asarray(result.t, dtype=float)
     x = np.asarray(result.x, dtype=float).reshape(len(t), -1)
     n_el = len(t) - 1
-    ts = np.asarray(result.t_stages, dtype=float)
-    if n_el < 1 or ts.size == 0:
+    if n_el < 1 or np.asarray(result.t_stages).size == 0:
         idx = np.arange(len(t))
         return _Curve(t, x, idx, np.zeros(len(t), dtype=int))
-    ts = ts.reshape(n_el, -1)
-    xs = np.asarray(result.x_stages, dtype=float).reshape(n_el, ts.shape[1], -1)
-    tab = getattr(result, "tableau", None)
-    collocation = tab is not None and tab.is_collocation
+    pts = result.element_points()
+    polynomial = result.dense_is_polynomial
     h = np.diff(t)
-    scale = float(np.max(h, initial=0.0))
-    tt, xx, marks, elem = [t[:1]], [x[:1]], [0], [0]
+    tt, marks, elem = [t[:1]], [0], [0]
     count = 1
     for n in range(n_el):
-        if h[n] <= COLLAPSED_RELATIVE * scale:
-            # No interior: only the right boundary (at the left one's time).
-            nodes, values, node_marks = np.array([1.0]), x[n + 1 : n + 2], np.array([0])
+        if pts.collapsed[n]:
+            # No interior: only the right boundary.
+            times, node_marks = t[n + 1 : n + 2], np.array([0])
         else:
-            tau = np.concatenate([[0.0, 1.0], (ts[n] - t[n]) / h[n]])
-            vals = np.vstack([x[n], x[n + 1], xs[n]])
-            # First occurrence of each node: the boundary values win (see above).
-            _, first = np.unique(np.round(tau, 10), return_index=True)
-            order = first[np.argsort(tau[first])]
-            nodes, values = tau[order], vals[order]
+            nodes, times = pts.tau[n], pts.t[n]
             node_marks = np.arange(len(nodes))
-            if collocation and len(nodes) > 2:
+            if polynomial and len(nodes) > 2:
                 grid = np.union1d(np.linspace(0.0, 1.0, dense), nodes)
                 node_marks = np.searchsorted(grid, nodes)
-                nodes, values = grid, BarycentricInterpolator(nodes, values)(grid)
+                dense_t = t[n] + h[n] * grid
+                dense_t[node_marks] = times  # the computed points at their own times
+                times = dense_t
             # The left boundary is already in the curve.
-            nodes, values, node_marks = nodes[1:], values[1:], node_marks[1:] - 1
-        tt.append(t[n] + h[n] * nodes)
-        xx.append(values)
+            times, node_marks = times[1:], node_marks[1:] - 1
+        tt.append(times)
         marks.extend((count + node_marks).tolist())
-        elem.extend([n] * len(nodes))
-        count += len(nodes)
+        elem.extend([n] * len(times))
+        count += len(times)
+    t_curve = np.concatenate(tt)
     return _Curve(
-        np.concatenate(tt),
-        np.vstack(xx),
+        t_curve,
+        result.evaluate(t_curve),
         np.array(marks, dtype=int),
         np.array(elem, dtype=int),
     )
@@ -397,14 +399,6 @@ def _reference_state(ref: ReferenceSolution, t: np.ndarray) -> np.ndarray:
 # -- switch events ----------------------------------------------------------------------
 
 
-@dataclass(frozen=True)
-class _Event:
-    """A switch at time ``t``: the switching functions that changed and how."""
-
-    t: float
-    changes: tuple[tuple[int, str | None], ...]  # (switching function, kind)
-
-
 def _blocks(model: FilippovModel) -> list[tuple[int, int, np.ndarray]]:
     """Per subsystem: first theta column, first switching function, sign matrix."""
     out, col, fun = [], 0, 0
@@ -415,70 +409,20 @@ def _blocks(model: FilippovModel) -> list[tuple[int, int, np.ndarray]]:
     return out
 
 
-def _kind(before: set[int], after: set[int]) -> str | None:
-    if len(before) == 1 and len(after) == 1:
-        return "crossing"
-    if len(before) == 1 and len(after) == 2:
-        return "slide_start"
-    if len(before) == 2 and len(after) == 1:
-        return "slide_end"
-    return None
-
-
-def _discrete_events(result: SimResult | OcpResult, model: FilippovModel | None) -> list[_Event]:
-    """The switches of a discrete solution (``result.switch_times``), with what changed.
-
-    At each switch the active regions of the elements on either side (the
-    nearest ones that have not collapsed, as in `fesd.results.switch_times_of`)
-    are compared: switching function ``c_j`` changed where the signs
-    ``S_ij`` of its subsystem's active regions differ (one sign to two:
-    a slide starts on ``c_j = 0``; two to one: it ends; one to the other:
-    a crossing). Without a model only the times are known.
-    """
-    times = np.asarray(result.switch_times, dtype=float).ravel()
-    if times.size == 0:
-        return []
-    t = np.asarray(result.t, dtype=float)
-    theta = np.asarray(result.theta, dtype=float)
-    if model is None or theta.size == 0:
-        return [_Event(float(ts), ()) for ts in times]
-    if theta.shape[2] != model.n_theta:
-        raise ValueError(
-            f"model: has {model.n_theta} Filippov weights, the result {theta.shape[2]}"
-        )
-    sets = active_sets(theta)
-    h = np.diff(t)
-    kept = [n for n in range(len(sets)) if h[n] > COLLAPSED_RELATIVE * float(np.max(h))]
-    events = []
-    for a, b in zip(kept, kept[1:], strict=False):
-        if sets[a] == sets[b] or not np.any(np.isclose(times, t[b], rtol=0, atol=1e-12)):
-            continue
-        changes = []
-        for col, fun, S in _blocks(model):
-            rows = range(col, col + S.shape[0])
-            for j in range(S.shape[1]):
-                before = {int(S[i - col, j]) for i in rows if i in sets[a]}
-                after = {int(S[i - col, j]) for i in rows if i in sets[b]}
-                if before != after:
-                    changes.append((fun + j, _kind(before, after)))
-        events.append(_Event(float(t[b]), tuple(changes)))
-    return events
-
-
-def _reference_events(ref: ReferenceSolution, model: FilippovModel | None) -> list[_Event]:
+def _reference_events(ref: ReferenceSolution, model: FilippovModel | None) -> list[SwitchEvent]:
     """The mode changes of a reference solution, one event per time."""
     offsets = [f for _, f, _ in _blocks(model)] if model is not None else None
-    by_time: dict[float, list[tuple[int, str | None]]] = {}
+    by_time: dict[float, list[SurfaceChange]] = {}
     for e in ref.events:
         fun = offsets[e.subsystem] if offsets is not None else e.subsystem
-        by_time.setdefault(float(e.t), []).append((fun, e.kind))
-    return [_Event(t, tuple(ch)) for t, ch in sorted(by_time.items())]
+        by_time.setdefault(float(e.t), []).append(SurfaceChange(fun, e.kind))
+    return [SwitchEvent(t, tuple(ch)) for t, ch in sorted(by_time.items())]
 
 
-def _event_text(event: _Event, names: Sequence[str] | None) -> str:
+def _event_text(event: SwitchEvent, names: Sequence[str] | None) -> str:
     if names is None or not event.changes:
         return ""
-    return ", ".join(names[j] for j, _ in event.changes)
+    return ", ".join(names[ch.surface] for ch in event.changes)
 
 
 def _switch_names(
@@ -703,7 +647,7 @@ def plot_simulation(
     ax_th.set_xlim(t[0], t[-1] if t[-1] > t[0] else t[0] + 1.0)
 
     axes = (ax_x, ax_h, ax_th)
-    events = _discrete_events(result, model)
+    events = result.events(model)
     _mark_switches(axes, [e.t for e in events], gid="switch", color="0.45", ls="--", lw=0.9)
     if events:
         ax_x.plot([], [], color="0.45", ls="--", lw=0.9, label="switch")
@@ -772,12 +716,16 @@ def _state_indices(
     return out
 
 
-def _annotate_switches(ax: Axes, events: Sequence[_Event], names: Sequence[str] | None) -> None:
+def _annotate_switches(
+    ax: Axes, events: Sequence[SwitchEvent], names: Sequence[str] | None
+) -> None:
     """Above the axis at each switch: which switching function changed, and how."""
     trans = blended_transform_factory(ax.transData, ax.transAxes)
     for e in events:
         text = (
-            "\n".join(f"{names[j]}: {_KIND_NAMES.get(kind, 'switch')}" for j, kind in e.changes)
+            "\n".join(
+                f"{names[ch.surface]}: {_KIND_NAMES.get(ch.kind, 'switch')}" for ch in e.changes
+            )
             if names is not None
             else ""
         )
@@ -857,7 +805,7 @@ def _draw_phase_plane(
                 label="switching surface not drawn:\nc depends on other states, u or p",
             )
         )
-    if fun is not None:
+    if model is not None and fun is not None:
         n_grid = 301
         X, Y = np.meshgrid(np.linspace(lo[0], hi[0], n_grid), np.linspace(lo[1], hi[1], n_grid))
         C = np.asarray(fun.map(X.size)(X.ravel()[None, :], Y.ravel()[None, :]), dtype=float)
@@ -900,7 +848,7 @@ def _draw_phase_plane(
 
     # The trajectory, coloured by the active region of each element.
     sets = active_sets(theta) if theta.size else []
-    colored: dict[object, str] = {}
+    colored: dict[int | str, tuple[float, float, float, float] | str] = {}
     elem = curve.element
     for n in range(len(sets)):
         sel = np.flatnonzero(elem == n)
@@ -909,9 +857,9 @@ def _draw_phase_plane(
         # Include the element's left boundary (the last point of the previous one).
         sel = np.concatenate([[max(sel[0] - 1, 0)], sel])
         active = sorted(sets[n])
-        key = active[0] if len(active) == 1 else "several"
+        key: int | str = active[0] if len(active) == 1 else "several"
         # Sliding: grey, wider than the (black) switching surface it runs on.
-        color = region_color(key) if key != "several" else "0.55"
+        color = region_color(key) if isinstance(key, int) else "0.55"
         ax.plot(
             curve.x[sel, i],
             curve.x[sel, k],
@@ -929,7 +877,7 @@ def _draw_phase_plane(
     for key, color in sorted(colored.items(), key=lambda kv: str(kv[0])):
         label = (
             rf"trajectory, $\theta_{{{key + 1}}}$ active"
-            if key != "several"
+            if isinstance(key, int)
             else "trajectory, sliding (several\nregions active)"
         )
         lw = 1.5 if key != "several" else 3.0
@@ -1216,7 +1164,7 @@ def plot_ocp(
         references=references,
         styles={name: _method_style(m) for m, name in enumerate(results)},
         curves={name: _state_curve(res) for name, res in results.items()},
-        events={name: _discrete_events(res, model) for name, res in results.items()},
+        events={name: res.events(model) for name, res in results.items()},
         ref_events={name: _reference_events(ref, model) for name, ref in references.items()},
         ref_samples={
             name: _sample(ref.state_at, 0.0, ref.t_final, [e.t for e in ref.events])
@@ -1281,8 +1229,8 @@ class _Comparison:
     references: dict[str, ReferenceSolution]
     styles: dict[str, tuple[str, str]]  # name -> (line style, colour)
     curves: dict[str, _Curve]
-    events: dict[str, list[_Event]]
-    ref_events: dict[str, list[_Event]]
+    events: dict[str, list[SwitchEvent]]
+    ref_events: dict[str, list[SwitchEvent]]
     ref_samples: dict[str, tuple[np.ndarray, np.ndarray]]  # name -> (t, x) of the reference
     x_names: list[str]
     u_names: list[str]
@@ -1312,7 +1260,7 @@ class _Comparison:
         )
         return min(float(np.asarray(r.t)[0]) for r in res), t_end
 
-    def event_rows(self) -> list[tuple[str, list[_Event]]]:
+    def event_rows(self) -> list[tuple[str, list[SwitchEvent]]]:
         """Rows of the events axis: each method, then its reference."""
         rows = []
         for name in self.results:
@@ -1544,14 +1492,14 @@ def _draw_distance(ax: Axes, cmp: _Comparison) -> None:
     _legend(ax, title="discrete solution\nvs its reference", title_fontsize="small")
 
 
-def _draw_events(ax: Axes, cmp: _Comparison, rows: list[tuple[str, list[_Event]]]) -> None:
+def _draw_events(ax: Axes, cmp: _Comparison, rows: list[tuple[str, list[SwitchEvent]]]) -> None:
     """One row of switch markers per method and reference (kind: marker, function: colour)."""
     ax.set_gid("events")
     kinds, funs = set(), set()
     for r, (row_name, evs) in enumerate(rows):
         y = len(rows) - 1 - r
         for e in evs:
-            fun, kind = e.changes[0] if e.changes else (None, None)
+            fun, kind = (e.changes[0].surface, e.changes[0].kind) if e.changes else (None, None)
             kinds.add(kind)
             funs.add(fun)
             color = SWITCH_COLORS[fun % len(SWITCH_COLORS)] if fun is not None else "0.2"

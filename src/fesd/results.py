@@ -711,7 +711,8 @@ class _Saved:
         meta = np.array(json.dumps(self._meta(apart), allow_nan=False))
         arrays.update(apart)
         with open(path, "wb") as fh:  # a file object: savez would append ".npz" to a name
-            np.savez(fh, meta=meta, **arrays)
+            # NumPy's stub types **kwds against the keyword allow_pickle (a bool).
+            np.savez(fh, meta=meta, **arrays)  # type: ignore[arg-type]
 
     @classmethod
     def from_npz(cls: type[_R], path: str | Path) -> _R:

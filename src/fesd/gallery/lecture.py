@@ -22,6 +22,7 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import casadi as ca
 import numpy as np
@@ -40,6 +41,9 @@ from fesd.reformulation import StewartReformulation
 from fesd.results import OcpResult, SimResult
 from fesd.rk import tableau
 from fesd.simulation import simulate
+
+if TYPE_CHECKING:  # Matplotlib is imported on first use (see _Figure)
+    from matplotlib.figure import Figure
 
 __all__ = [
     "EXPERIMENTS",
@@ -71,7 +75,7 @@ __all__ = [
 ]
 
 #: The midpoint rule: Gauss–Legendre with one stage.
-MIDPOINT = {"scheme": "gauss_legendre", "n_stages": 1}
+MIDPOINT: dict[str, Any] = {"scheme": "gauss_legendre", "n_stages": 1}
 
 
 @dataclass(frozen=True)
@@ -118,7 +122,7 @@ class _Figure:
     cols: int
     size: tuple[float, float]
     width_ratios: Sequence[float] | None = None
-    fig: object = field(init=False)
+    fig: Figure = field(init=False)
     axes: np.ndarray = field(init=False)
 
     def __post_init__(self) -> None:
@@ -164,7 +168,7 @@ def stewart_anitescu_dvalue(x0: float) -> float:
 
 
 def value_function(
-    x0s: Sequence[float],
+    x0s: Sequence[float] | np.ndarray,
     step: float,
     *,
     fesd: bool,
@@ -209,6 +213,8 @@ def value_function(
         V[k] = r.h @ (xs**2 @ b) + (xN - SA_X_TARGET) ** 2
         if dV is not None:
             s = r.sensitivities
+            if s is None:  # asked for: simulate gives them with sensitivities=True
+                raise RuntimeError(f"simulation from x0 = {x0}: no sensitivities")
             dxs = s.dx_stages_dx0[:, :, 0, 0]
             dV[k] = (
                 s.dh_dx0[:, 0] @ (xs**2 @ b)
@@ -404,7 +410,7 @@ def _exact_trajectory(x0: float) -> Callable[[float], np.ndarray]:
 
 
 def _ocp_from_guesses(
-    method: str, guesses: Sequence[float], sigma_0: float, step: float, **scheme
+    method: str, guesses: Sequence[float] | np.ndarray, sigma_0: float, step: float, **scheme
 ) -> list[dict]:
     """Solve the Stewart–Anitescu OCP (one interval of ``2 / step`` elements) from each guess.
 
@@ -454,7 +460,7 @@ def fesd_value_function(
     x0s = np.linspace(-2.0, -1.0, n_points)
     exact = _exact_values(x0s)
     d_exact = np.array([stewart_anitescu_dvalue(float(x)) for x in x0s])
-    rk = {"scheme": scheme, "n_stages": n_stages}
+    rk: dict[str, Any] = {"scheme": scheme, "n_stages": n_stages}
     V_f, dV_f = value_function(x0s, step, fesd=True, derivative=True, **rk)
     V_t, dV_t = value_function(x0s, step, fesd=False, derivative=True, **rk)
     guesses = np.linspace(-2.0, -1.0, n_guesses)
@@ -505,7 +511,9 @@ def fesd_value_function(
     ax_o.legend(fontsize="small")
     path = fig.save(_out_dir(out), name, title)
 
-    def summary(label: str, V: np.ndarray, dV: np.ndarray) -> str:
+    def summary(label: str, V: np.ndarray, dV: np.ndarray | None) -> str:
+        if dV is None:  # value_function(..., derivative=True) gives it
+            raise RuntimeError(f"{label}: no derivative of the value function")
         i = int(np.argmin(V))
         return (
             f"  {label:<14}  {np.max(np.abs(V - exact)):>13.2e}"
@@ -586,23 +594,17 @@ def collocation_curve(result: SimResult, n_per_element: int = 60) -> tuple[np.nd
     """The RK collocation polynomials of a simulation, sampled densely.
 
     On each element the polynomial of degree ``n_s`` through the element's
-    start state and its stage states (times ``t_n + c_i h_n``); this is the
-    function the Runge–Kutta method approximates the solution by.
+    boundaries and its stage states (times ``t_n + c_i h_n``): this is the
+    function the Runge–Kutta method approximates the solution by
+    (`fesd.results.Trajectory.evaluate`), at ``n_per_element`` equidistant
+    points of each element, its boundaries included.
     """
-    c = np.concatenate([[0.0], np.asarray(result.t_stages[0] - result.t[0]) / result.h[0]])
-    tt, xx = [], []
     tau = np.linspace(0.0, 1.0, n_per_element)
-    # Lagrange basis on the nodes (0, c_1, ..., c_s), evaluated at tau.
-    L = np.ones((tau.size, c.size))
-    for j in range(c.size):
-        for m in range(c.size):
-            if m != j:
-                L[:, j] *= (tau - c[m]) / (c[j] - c[m])
-    for n, h in enumerate(result.h):
-        nodes = np.vstack([result.x[n][None, :], result.x_stages[n]])
-        tt.append(result.t[n] + h * tau)
-        xx.append(L @ nodes)
-    return np.concatenate(tt), np.vstack(xx)
+    t = np.asarray(result.t, dtype=float)
+    tt = t[:-1, None] + np.diff(t)[:, None] * tau[None, :]
+    tt[:, 0], tt[:, -1] = t[:-1], t[1:]  # the boundaries at their own times
+    tt = tt.ravel()
+    return tt, result.evaluate(tt)
 
 
 def order_loss(
@@ -626,7 +628,7 @@ def order_loss(
     model = order_loss_model(**const)
     exact, t_s = order_loss_exact(**const)
     x0 = [0.5, 0.0]
-    rk = {"scheme": "radau_iia", "n_stages": n_stages}
+    rk: dict[str, Any] = {"scheme": "radau_iia", "n_stages": n_stages}
     runs = {
         "time stepping": simulate(model, x0, t_final, n_steps, fesd=False, n_elements=1, **rk),
         "FESD": simulate(model, x0, t_final, 1, n_elements=n_steps, **rk),
@@ -734,7 +736,7 @@ def multipliers(
     bench = crossing(t_final)
     model = bench.model
     n = round(t_final / step)
-    rk = {"scheme": "radau_iia", "n_stages": n_stages}
+    rk: dict[str, Any] = {"scheme": "radau_iia", "n_stages": n_stages}
     runs = {
         "time stepping": simulate(model, bench.x0, t_final, n, fesd=False, n_elements=1, **rk),
         "FESD": simulate(model, bench.x0, t_final, n // 2, n_elements=2, **rk),
@@ -777,7 +779,7 @@ def multipliers(
         # The element where the active set changes (time stepping) or the boundary it
         # changes at (FESD).
         e = int(np.searchsorted(r.t, t_switch, side="right")) - 1
-        row = {"error_T": float(abs(r.x[-1, 0] - bench.exact(t_final)[0]))}
+        row: dict[str, Any] = {"error_T": float(abs(r.x[-1, 0] - bench.exact(t_final)[0]))}
         i1 = regions[r"$R_1$: $x < 0$"]
         if fesd_run:
             b = int(np.argmin(np.abs(r.t - r.switch_times[0])))
@@ -989,7 +991,7 @@ _LOBATTO_NOTE = (
     + _PREDICTOR_NOTE
     + " (fesd's documented limitation of lobatto_iiic)"
 )
-ORDER_NOTES = {
+ORDER_NOTES: dict[tuple[str, int | None], str] = {
     ("radau_iia", 1): "implicit Euler: " + _EULER_NOTE,
     ("explicit_euler", None): "explicit Euler: " + _EULER_NOTE,
     ("heun", None): "its second stage x_n + h f(x_n) is a predictor: on the outward spiral "
@@ -1038,7 +1040,7 @@ def order_sweep(
     from fesd.systems import spiral
 
     bench = spiral()
-    kw = {} if n_stages is None else {"n_stages": n_stages}
+    kw: dict[str, Any] = {} if n_stages is None else {"n_stages": n_stages}
     errors, switch_errors, messages = [], [], []
     for n in steps:
         r = simulate(

@@ -170,9 +170,11 @@ class _OneCall:
         self._in = [np.zeros(fn.nnz_in(i)) for i in range(fn.n_in())]
         self._out = np.zeros(fn.nnz_out(0))
         self._buffer, self._eval = fn.buffer()
+        # CasADi's stub wants (index, buffer, size); NumPy arrays are buffers, but its
+        # stubs (for Python 3.10) do not say so.
         for i, arr in enumerate(self._in):
-            self._buffer.set_arg(i, memoryview(arr))
-        self._buffer.set_res(0, memoryview(self._out))
+            self._buffer.set_arg(i, memoryview(arr))  # type: ignore[call-arg, arg-type]
+        self._buffer.set_res(0, memoryview(self._out))  # type: ignore[call-arg, arg-type]
 
     def __call__(self, w0: np.ndarray, q: np.ndarray) -> np.ndarray:
         """All outputs, flat (see `layout`): a fresh array."""
@@ -331,7 +333,7 @@ class StepProblem:
         )
         # Per algebraic block, over all elements: positions in w and the entry of
         # the block each takes (`guess` with the same blocks everywhere).
-        self._idx_alg_all = {}
+        self._idx_alg_all: dict[str, tuple[np.ndarray, np.ndarray]] = {}
         for stage_idx, end_idx in zip(self._idx_stage_alg, self._idx_end_alg, strict=True):
             for idx in (stage_idx, end_idx):
                 for name, positions in idx.items():
@@ -393,6 +395,7 @@ class StepProblem:
         ``w0`` suggests (`BranchNewton.solve_function`).
         """
         newton = self.newton
+        solve: ca.Function | None
         if mask is None:
             solve = newton.solve_function(self.fixed_when_predicted)
         else:
@@ -481,7 +484,8 @@ class StepProblem:
         if before is not None:
             for name in BEFORE:
                 out[self._param_slices[f"start.{name}"]] = getattr(before, name)
-        for name, value in self.reformulation.point_values(x0, self.model.with_time(p, t0)).items():
+        pt = np.asarray(self.model.with_time(p, t0))
+        for name, value in self.reformulation.point_values(x0, pt).items():
             out[self._param_slices[f"start.{name}"]] = value
         return out
 
@@ -696,7 +700,9 @@ class StepProblem:
 
     def pt_at_start(self, pvec: np.ndarray) -> np.ndarray:
         """The model's parameters and time (`FilippovModel.pt`) at the step's start."""
-        return self.model.with_time(pvec[self._param_slices["p"]], self.start_time(pvec))
+        return np.asarray(
+            self.model.with_time(pvec[self._param_slices["p"]], self.start_time(pvec))
+        )
 
     def half(self) -> StepProblem:
         """The same step problem for steps of half the length (built on first use)."""

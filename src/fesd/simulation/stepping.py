@@ -45,7 +45,7 @@ class _Run:
         self.before = out.last
         self.t_now += float(out.h.sum())
         self.alg = problem.reformulation.next_stage_guess(
-            self.x, problem.model.with_time(p, self.t_now), problem.last_stage(w)
+            self.x, np.asarray(problem.model.with_time(p, self.t_now)), problem.last_stage(w)
         )
 
 
@@ -117,7 +117,7 @@ def _step(
             return Status.FAILED, f"step {k} (t = {t_now:.6g}): {undefined}"
         if run.alg is None:
             run.alg = step_problem.reformulation.stage_guess(
-                run.x, problem.model.with_time(p, t_now)
+                run.x, np.asarray(problem.model.with_time(p, t_now))
             )
         step_t0 = time.perf_counter()
         pvec = step_problem.parameters(run.x, u[k], p, run.before, control_jump=jump, t0=t_now)
