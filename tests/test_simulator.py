@@ -14,7 +14,8 @@ from mpcc_cases import corner_mpcc
 import fesd
 from fesd import cli
 from fesd.mpcc import HomotopyOptions, HomotopySolver
-from fesd.systems import crossing, spiral
+from fesd.simulation.step_problem import BEFORE, LastElement, StepReadout
+from fesd.systems import crossing, sliding, spiral
 
 SPIRAL = {"scheme": "radau_iia", "n_stages": 3, "n_elements": 2}
 #: Fields that must agree bit for bit between a run and `simulate`.
@@ -371,3 +372,30 @@ def test_cli_verbose_reaches_the_solver(
     # long after the start, when a printer would.
     seen["progress"](fesd.Progress("simulate", "step", 5, 10, 100.0, t=1.0))
     assert capsys.readouterr() == ("", "")
+
+
+def test_a_step_readout_is_named_data() -> None:
+    """`StepProblem.readout` of a guess: named arrays in the documented shapes, and
+    its `LastElement` is what the next step's exit conditions are given."""
+    bench = sliding()
+    problem = fesd.Simulator(bench.model, 1.0, 10, n_elements=2).problem
+    x0, u, p = bench.x0, np.zeros(0), np.zeros(0)
+    pvec = problem.parameters(x0, u, p)
+    w = problem.guess(x0, problem.reformulation.stage_guess(x0, p))
+    out = problem.readout(w, pvec)
+    assert isinstance(out, StepReadout) and isinstance(out.last, LastElement)
+    n_fe, n_s = 2, problem.options.tableau.n_stages
+    # The guess extrapolates x0 over equal elements.
+    np.testing.assert_array_equal(out.x, np.tile(x0, (n_fe + 1, 1)))
+    np.testing.assert_array_equal(out.x_stages, np.tile(x0, (n_fe * n_s, 1)))
+    np.testing.assert_array_equal(out.h, [0.05, 0.05])
+    n_theta = bench.model.n_theta
+    assert out.theta.shape == out.lam.shape == (n_fe * n_s, n_theta)
+    assert out.mu.shape == (n_fe * n_s, 1)
+    assert problem.stage_widths == {"theta": n_theta, "lam": n_theta, "mu": 1}
+    assert out.side.shape == out.point.shape == (n_fe * n_s, out.point_start.size)
+    after = problem.parameters(x0, u, p, out.last)
+    for name in BEFORE:
+        np.testing.assert_array_equal(
+            after[problem.param_slice(f"start.{name}")], getattr(out.last, name)
+        )
