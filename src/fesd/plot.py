@@ -348,7 +348,8 @@ def _state_curve(result: SimResult | OcpResult, dense: int = N_POLY) -> _Curve:
     t = np.asarray(result.t, dtype=float)
     x = np.asarray(result.x, dtype=float).reshape(len(t), -1)
     n_el = len(t) - 1
-    if n_el < 1 or np.asarray(result.t_stages).size == 0:
+    if n_el < 1 or np.asarray(result.t_stages).size == 0 or not np.all(np.isfinite(t)):
+        # Nothing between the boundaries (or a failed run's grid is undefined).
         idx = np.arange(len(t))
         return _Curve(t, x, idx, np.zeros(len(t), dtype=int))
     pts = result.element_points()
