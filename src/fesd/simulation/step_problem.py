@@ -217,7 +217,7 @@ class StepProblem:
 
     #: Names of the `readout_function` outputs, in order (the fields of `StepReadout`,
     #: its `LastElement` flattened).
-    READOUT = ("x", "h", "x_stages", *REPORTED, "side", "point", "point_start", *BEFORE)
+    READOUT = (*(f.name for f in fields(StepReadout) if f.name != "last"), *BEFORE)
 
     def __init__(
         self,

@@ -11,13 +11,13 @@ import numpy as np
 from fesd.mpcc import branch_by_trend
 from fesd.progress import Progress
 from fesd.results import (
+    Sensitivities,
     SimResult,
     StageStates,
     StepStats,
-    active_sets,
     element_times,
     failure_hint,
-    switch_times_of,
+    grid_of,
 )
 from fesd.simulation.sensitivity import StepChain
 from fesd.simulation.step_problem import LastElement, StepProblem, StepReadout
@@ -396,24 +396,22 @@ def _assemble(
     message: str,
     build_time: float,
     t_start: float,
-    sensitivities=None,
+    sensitivities: Sensitivities | None = None,
 ) -> SimResult:
     tab = problem.options.tableau
     arrays = run.trajectory.arrays()
-    h, theta = arrays["h"], arrays["theta"]
-    t, t_stages = element_times(h, tab.c)
-    sets = active_sets(theta)
+    grid = grid_of(arrays["h"], arrays["theta"], tab.c)
     return SimResult(
-        t=t,
+        t=grid.t,
         x=arrays["x"],
-        h=h,
-        t_stages=t_stages,
+        h=grid.h,
+        t_stages=grid.t_stages,
         x_stages=arrays["x_stages"],
-        theta=theta,
+        theta=arrays["theta"],
         lam=arrays["lam"],
         mu=arrays["mu"],
-        active=sets,
-        switch_times=switch_times_of(t, sets),
+        active=grid.active,
+        switch_times=grid.switch_times,
         status=status,
         message=message,
         step_stats=tuple(run.stats),
