@@ -232,12 +232,12 @@ def test_failure_hint_names_the_first_undefined_stage() -> None:
         StageStates(np.array([[1.0], [-4.0]]), np.array([0.3, 0.4]), np.zeros((2, 0))),
     ]
     d = DiscretizationOptions()
-    text = failure_hint(check, np.zeros(0), tried, d, lambda t: f"at t = {t:.6g}")
+    text = failure_hint(check, np.zeros(0), tried, d, "at t = {t:.6g}")
     assert text.startswith("; at t = 0.4, ") and "sqrt" in text
     # Nothing undefined: the scheme's known limitation, if any.
     fine = tried[:1]
-    assert failure_hint(check, np.zeros(0), fine, d, str) == ""
+    assert failure_hint(check, np.zeros(0), fine, d, "at t = {t}") == ""
     lob = DiscretizationOptions(scheme="lobatto_iiic", n_stages=2)
-    assert failure_hint(check, np.zeros(0), fine, lob, str) == (
+    assert failure_hint(check, np.zeros(0), fine, lob, "at t = {t}") == (
         f" (possibly a known limitation: {LOBATTO_IIIC_LIMITATION})"
     )
