@@ -5,7 +5,10 @@ another name: if any layer above the reformulation named a block (``theta``,
 ``lam``, ``mu``) or used a Stewart-only method, it would fail on it. Its
 results must be Stewart's to the last bit, since it computes the same
 expressions. The smoothing reformulation is a second, genuinely different
-reformulation (no algebraic variables, no complementarity).
+reformulation (no algebraic variables, no complementarity). `Minimal` is
+Stewart's through the abstract methods only (no `SwitchPrediction`, no
+guesses): switch prediction is optional, and a step it would have located
+goes to the homotopy.
 """
 
 from __future__ import annotations
@@ -23,7 +26,9 @@ from fesd.reformulation import (
     SmoothedReformulation,
     StewartReformulation,
     SwitchOption,
+    SwitchPrediction,
     VarSpec,
+    predicts_switches,
 )
 from fesd.systems import crossing, sliding_exit
 
@@ -43,7 +48,7 @@ def _specs(specs: tuple[VarSpec, ...]) -> tuple[VarSpec, ...]:
     return tuple(replace(s, name=_NAMES[s.name]) for s in specs)
 
 
-class Renamed(Reformulation):
+class Renamed(Reformulation, SwitchPrediction):
     """Stewart under other block names, through the abstract interface only."""
 
     name = "renamed"
@@ -116,6 +121,52 @@ class Renamed(Reformulation):
         return self._inner.switch_options(active, side_min, point_min, tol)
 
 
+class Minimal(Reformulation):
+    """Stewart through the abstract methods of `Reformulation` only."""
+
+    name = "minimal"
+
+    def __init__(self, model: fesd.FilippovModel) -> None:
+        self.model = model
+        self._inner = StewartReformulation(model)
+
+    def stage_layout(self):
+        return self._inner.stage_layout()
+
+    def point_layout(self):
+        return self._inner.point_layout()
+
+    def rhs(self, x, u, p, alg):
+        return self._inner.rhs(x, u, p, alg)
+
+    def stage_conditions(self, x, p, alg):
+        return self._inner.stage_conditions(x, p, alg)
+
+    def point_conditions(self, x, p, alg):
+        return self._inner.point_conditions(x, p, alg)
+
+    def stage_side(self, alg):
+        return self._inner.stage_side(alg)
+
+    def point_side(self, alg):
+        return self._inner.point_side(alg)
+
+    def point_values(self, x, p):
+        return self._inner.point_values(x, p)
+
+    def switch_indicator(self, *sums):
+        return self._inner.switch_indicator(*sums)
+
+    def exit_indicator(self, *sums):
+        return self._inner.exit_indicator(*sums)
+
+    def pure_exits(self, before, after):
+        return self._inner.pure_exits(before, after)
+
+    def filippov_multipliers(self, x, p, alg):
+        return self._inner.filippov_multipliers(x, p, alg)
+
+
 def _same(a, b) -> None:
     for name in ("t", "x", "h", "x_stages", "theta", "lam", "mu"):
         np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
@@ -132,6 +183,30 @@ def test_simulate_with_renamed_blocks_is_stewart(bench) -> None:
     assert methods == [s.method for s in stewart.step_stats]
     # The switch was located by the interface's switch prediction, not a homotopy.
     assert "predicted_switch" in methods
+
+
+def test_switch_prediction_is_optional() -> None:
+    # xdot = 3 for x < 0, 1 for x > 0 from x0 = -1: the switch is at t = 1/3 and
+    # x(1) = 2/3 exactly. Piecewise constant fields are integrated exactly by any
+    # RK scheme once the switch is on an element boundary, so what is left is the
+    # solver's tolerance (IPOPT's and the branch solve's, below 1e-9).
+    bench = crossing()
+    kw = {"t_final": bench.t_final, "n_steps": 10}
+    minimal = fesd.simulate(bench.model, bench.x0, reformulation=Minimal, **kw)
+    stewart = fesd.simulate(bench.model, bench.x0, **kw)
+    assert minimal.status == "solved", minimal.message
+    assert not predicts_switches(Minimal(bench.model))
+    assert predicts_switches(StewartReformulation(bench.model))
+    # No guesses: the default ones (the blocks' start values) do not solve a
+    # carried-over step, and no switch prediction: every step is a homotopy.
+    assert {s.method for s in minimal.step_stats} == {"homotopy"}
+    assert "predicted_switch" in {s.method for s in stewart.step_stats}
+    np.testing.assert_allclose(minimal.switch_times, [1 / 3], atol=1e-9)
+    np.testing.assert_allclose(minimal.x_final, [2 / 3], atol=1e-9)
+    # Against the exact solution x(t) = -1 + 3 t, then (t - 1/3), on the whole grid.
+    exact = np.where(minimal.t < 1 / 3, -1 + 3 * minimal.t, minimal.t - 1 / 3)
+    np.testing.assert_allclose(minimal.x[:, 0], exact, atol=1e-9)
+    np.testing.assert_allclose(minimal.t, stewart.t, atol=1e-9)
 
 
 def test_ocp_with_renamed_blocks_is_stewart() -> None:

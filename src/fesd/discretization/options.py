@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, fields
 
+import numpy as np
+
 from fesd._validate import check_bool, check_choice, check_int, check_number
 from fesd.discretization.modes import CROSS_COMPLEMENTARITY, STEP_EQUILIBRATION
 from fesd.rk import EXPLICIT_SCHEMES, SCHEMES, ButcherTableau, tableau
@@ -48,8 +50,11 @@ class DiscretizationOptions:
 
     Parameters
     ----------
-    scheme : str
-        RK family, one of `fesd.rk.SCHEMES` (default ``"radau_iia"``).
+    scheme : str or ButcherTableau
+        RK family, one of `fesd.rk.SCHEMES` (default ``"radau_iia"``), or a
+        `fesd.rk.ButcherTableau` of one's own (its stage count is the one
+        used; ``n_stages``, if given, must equal it). A tableau must be
+        consistent: ``c_i = sum_j a_ij`` and ``sum_i b_i = 1`` (to 1e-12).
         Limitation of ``"lobatto_iiic"`` with FESD: its first stage has
         ``c_1 = 0`` but is not the element's start state (``x_{n,1} = x_n +
         h sum_j a_1j v_j``, a displacement that vanishes only as ``h -> 0``);
@@ -99,7 +104,7 @@ class DiscretizationOptions:
         ``True`` / ``False`` force it on / off.
     """
 
-    scheme: str = "radau_iia"
+    scheme: str | ButcherTableau = "radau_iia"
     n_stages: int | None = None
     n_elements: int = 2
     fesd: bool = True
@@ -111,9 +116,17 @@ class DiscretizationOptions:
     right_boundary_point: str | bool = "auto"
 
     def __post_init__(self) -> None:
-        check_choice("scheme", self.scheme, SCHEMES)
+        if isinstance(self.scheme, str):
+            check_choice("scheme", self.scheme, SCHEMES)
+        elif not isinstance(self.scheme, ButcherTableau):
+            raise ValueError(
+                f"scheme: expected one of {list(SCHEMES)} or a fesd.rk.ButcherTableau, "
+                f"got {type(self.scheme).__name__}"
+            )
         if self.n_stages is not None:
             object.__setattr__(self, "n_stages", check_int("n_stages", self.n_stages, 1))
+        if isinstance(self.scheme, ButcherTableau):
+            _check_tableau(self.scheme, self.n_stages)
         object.__setattr__(self, "n_elements", check_int("n_elements", self.n_elements, 1))
         check_bool("fesd", self.fesd)
         if self.fesd and self.n_elements < 2:
@@ -136,7 +149,11 @@ class DiscretizationOptions:
                 "right_boundary_point: expected 'auto', True or False, "
                 f"got {self.right_boundary_point!r}"
             )
-        if self.scheme in EXPLICIT_SCHEMES and self.n_stages is not None:
+        if (
+            isinstance(self.scheme, str)
+            and self.scheme in EXPLICIT_SCHEMES
+            and self.n_stages is not None
+        ):
             fixed = tableau(self.scheme).n_stages
             if self.n_stages != fixed:
                 # Running another count than asked for would mislabel every result.
@@ -149,6 +166,8 @@ class DiscretizationOptions:
 
     @property
     def tableau(self) -> ButcherTableau:
+        if isinstance(self.scheme, ButcherTableau):
+            return self.scheme
         # An explicit scheme rejects any n_stages but its own count (rk.tableau).
         n_s = self.n_stages
         if n_s is None and self.scheme not in EXPLICIT_SCHEMES:
@@ -165,6 +184,36 @@ class DiscretizationOptions:
         if self.right_boundary_point == "auto":
             return not self.tableau.is_stiffly_accurate
         return bool(self.right_boundary_point)
+
+
+#: Tolerance of the consistency conditions of a user's tableau: its entries are
+#: O(1), and 1e-12 admits coefficients typed in as decimals to 12 digits.
+_CONSISTENCY_TOL = 1e-12
+
+
+def _check_tableau(tab: ButcherTableau, n_stages: int | None) -> None:
+    """Refuse a tableau given as ``scheme`` that is no consistent RK method.
+
+    ``c_i = sum_j a_ij`` (each stage sits at its node's time; the time-dependent
+    models and the switch readout use ``c``) and ``sum_i b_i = 1`` (order >= 1).
+    Shapes and finiteness are checked by `ButcherTableau` itself.
+    """
+    row_sums = tab.A.sum(axis=1)
+    if not np.allclose(row_sums, tab.c, rtol=0.0, atol=_CONSISTENCY_TOL):
+        raise ValueError(
+            f"scheme: tableau {tab.name!r} is inconsistent: c must equal the row sums of A "
+            f"(c_i = sum_j a_ij), got c = {tab.c.tolist()} and row sums {row_sums.tolist()}"
+        )
+    if abs(float(tab.b.sum()) - 1.0) > _CONSISTENCY_TOL:
+        raise ValueError(
+            f"scheme: tableau {tab.name!r} is inconsistent: the weights b must sum to 1, "
+            f"got {float(tab.b.sum())!r}"
+        )
+    if n_stages is not None and n_stages != tab.n_stages:
+        raise ValueError(
+            f"n_stages: the tableau {tab.name!r} given as scheme has {tab.n_stages} stages, "
+            f"got n_stages={n_stages}; leave n_stages unset (or give {tab.n_stages})"
+        )
 
 
 def split_options(kwargs: dict, *classes: type) -> list[dict]:

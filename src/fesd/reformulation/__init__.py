@@ -5,7 +5,9 @@ from fesd.reformulation.base import (
     Reformulation,
     StageAlgebraics,
     SwitchOption,
+    SwitchPrediction,
     VarSpec,
+    predicts_switches,
 )
 from fesd.reformulation.heaviside import HeavisideReformulation
 from fesd.reformulation.registry import (
@@ -27,7 +29,9 @@ __all__ = [
     "StageAlgebraics",
     "StewartReformulation",
     "SwitchOption",
+    "SwitchPrediction",
     "VarSpec",
     "check_factory",
+    "predicts_switches",
     "reformulation_of",
 ]

@@ -31,11 +31,14 @@ What the layers above may rely on (and nothing else: the discretisation,
   model (``p`` alone otherwise); the discretisation passes each point its
   own time (``t_n + c_i h_n`` at a stage), so a reformulation builds its
   functions of ``model.pt`` and never sees time apart from that.
-* switching (simulation): `active_sets`, `switch_options` ("which entries
-  could enter or leave from here"), `switch_guess` and `next_stage_guess`
-  let the stepping loop predict and locate switches without knowing what
-  the entries mean. The defaults predict nothing: every step that the
-  carried-over active set does not solve goes to the homotopy.
+* guesses (simulation): `stage_guess` and `next_stage_guess` start each
+  step; by default every block at its `VarSpec` start value.
+* switch prediction (simulation, optional): a reformulation that also
+  derives from `SwitchPrediction` (`switch_options`: "which entries could
+  enter or leave from here"; `switch_guess`) lets the stepping loop locate
+  a switch by branch solves without knowing what the entries mean. One
+  without it needs only the abstract methods of `Reformulation`: every step
+  that the carried-over active set does not solve goes to the homotopy.
 """
 
 from __future__ import annotations
@@ -54,7 +57,9 @@ __all__ = [
     "Reformulation",
     "StageAlgebraics",
     "SwitchOption",
+    "SwitchPrediction",
     "VarSpec",
+    "predicts_switches",
 ]
 
 
@@ -190,8 +195,12 @@ class Reformulation(ABC):
     ) -> dict[str, np.ndarray]:
         """A consistent guess of the stage algebraics at a known state, optionally
         with given active regions (one set per subsystem); point-side values of
-        inactive regions are at least ``inactive_floor``."""
-        return {}
+        inactive regions are at least ``inactive_floor``. By default every block
+        (stage and end point) at its `VarSpec` start value, whatever the state."""
+        return {
+            spec.name: np.broadcast_to(np.asarray(spec.init, dtype=float), (spec.size,)).copy()
+            for spec in (*self.stage_layout(), *self.end_layout())
+        }
 
     @abstractmethod
     def filippov_multipliers(self, x: ca.SX, p: ca.SX, alg: StageAlgebraics) -> ca.SX:
@@ -214,6 +223,27 @@ class Reformulation(ABC):
         one group holding every entry."""
         return [frozenset(np.flatnonzero(np.asarray(side) > threshold).tolist())]
 
+    def next_stage_guess(
+        self, x: np.ndarray, p: np.ndarray, last: Mapping[str, np.ndarray]
+    ) -> dict[str, np.ndarray]:
+        """Stage algebraics to start the next step from, at its initial state
+        ``x``, given the blocks of the last stage of the step just done. By
+        default `stage_guess` at ``x``."""
+        return self.stage_guess(x, p)
+
+
+class SwitchPrediction(ABC):
+    """The optional part of a `Reformulation`: locating a switch by branch solves.
+
+    Derive a reformulation from both (``class R(Reformulation,
+    SwitchPrediction)``) to let a simulation step that the carried-over
+    active set does not solve try the switches `switch_options` points to,
+    with `switch_guess` as starting points, before the homotopy (step
+    method ``"predicted_switch"``). Without it such a step goes to the
+    homotopy at once.
+    """
+
+    @abstractmethod
     def switch_options(
         self,
         active: list[frozenset[int]],
@@ -226,11 +256,11 @@ class Reformulation(ABC):
         ``active``: the active sets (`active_sets`) a prediction carried over
         the step; ``side_min``, ``point_min``: the smallest value of every
         entry of the stage and point sides over the stages of that failed
-        prediction; ``tol``: how negative a value must be to count. By
-        default none (the step goes to the homotopy).
+        prediction; ``tol``: how negative a value must be to count. None
+        (an empty list) sends the step to the homotopy.
         """
-        return []
 
+    @abstractmethod
     def switch_guess(
         self,
         x: np.ndarray,
@@ -242,13 +272,9 @@ class Reformulation(ABC):
     ) -> dict[str, np.ndarray]:
         """Stage algebraics at ``x`` with ``sets`` active, for an element after a
         switch from ``active``; ``side_before`` is the stage side the previous
-        step ended with (zeros at the initial time). By default `stage_guess`."""
-        return self.stage_guess(x, p, sets, inactive_floor=inactive_floor)
+        step ended with (zeros at the initial time)."""
 
-    def next_stage_guess(
-        self, x: np.ndarray, p: np.ndarray, last: Mapping[str, np.ndarray]
-    ) -> dict[str, np.ndarray]:
-        """Stage algebraics to start the next step from, at its initial state
-        ``x``, given the blocks of the last stage of the step just done. By
-        default `stage_guess` at ``x``."""
-        return self.stage_guess(x, p)
+
+def predicts_switches(reformulation: Reformulation) -> bool:
+    """Whether ``reformulation`` provides switch prediction (`SwitchPrediction`)."""
+    return isinstance(reformulation, SwitchPrediction)

@@ -16,7 +16,7 @@ from abc import abstractmethod
 import casadi as ca
 import numpy as np
 
-from fesd.reformulation.base import Reformulation, SwitchOption
+from fesd.reformulation.base import Reformulation, SwitchOption, SwitchPrediction
 
 __all__ = ["GroupedSides", "pattern_overlap"]
 
@@ -43,7 +43,7 @@ def pattern_overlap(back: list[ca.SX], fwd: list[ca.SX]) -> ca.SX:
     return dot / (total_back * total_fwd + _TINY)
 
 
-class GroupedSides(Reformulation):
+class GroupedSides(Reformulation, SwitchPrediction):
     """A reformulation whose side entries fall into contiguous groups.
 
     Subclasses set ``_offsets``: the first entry of every group and, last,

@@ -37,7 +37,12 @@ from fesd.discretization import (
 from fesd.model import FilippovModel, FiniteCheck
 from fesd.mpcc import BranchNewton, HomotopyOptions, HomotopySolver, Mpcc
 from fesd.numeric import NumericFunction
-from fesd.reformulation import ReformulationFactory, StewartReformulation, reformulation_of
+from fesd.reformulation import (
+    ReformulationFactory,
+    StewartReformulation,
+    SwitchPrediction,
+    reformulation_of,
+)
 from fesd.results import ACTIVE_THRESHOLD
 from fesd.simulation.options import COMPILE_AFTER, SimulationOptions
 
@@ -458,10 +463,14 @@ class StepProblem:
         From a failed prediction (the old active set continued over the
         step): regions whose multiplier went negative want to enter, regions
         whose weight went negative want to leave. Each resulting set is tried
-        with the switch at every element boundary of the step.
+        with the switch at every element boundary of the step. None where the
+        reformulation has no `SwitchPrediction` (the step goes to the homotopy).
         """
+        ref = self.reformulation
+        if not isinstance(ref, SwitchPrediction):
+            return []
         out = self.readout(failed_w, pvec)
-        options = self.reformulation.switch_options(
+        options = ref.switch_options(
             active, out["side"].min(axis=0), out["point"].min(axis=0), self.simulation.newton_tol
         )
         # Per group that wants to switch: (first time a sign goes wrong, group, new sets).
@@ -473,7 +482,6 @@ class StepProblem:
         # later sign changes may be artefacts of having missed it.
         changes.sort(key=lambda change: change[0])
         side_prev = pvec[self._param_slices["start.side_end"]]
-        ref = self.reformulation
         before = ref.switch_guess(x, p, active, active, side_prev, _INACTIVE_FLOOR)
         n_fe, hbar = self.options.n_elements, self.step_length / self.options.n_elements
         lo, hi = (bound * hbar for bound in self.options.step_bounds)
@@ -512,12 +520,13 @@ class StepProblem:
         time up to it. Returns ``(w, h)`` pairs, warm-started from ``solved_w``.
         """
         n_fe, n_s = self.options.n_elements, self.options.tableau.n_stages
-        if first.boundary >= n_fe - 1:
+        ref = self.reformulation
+        if first.boundary >= n_fe - 1 or not isinstance(ref, SwitchPrediction):
             return []
         out = self.readout(solved_w, pvec)
         h_sol = out["h"]
         later = slice(first.boundary * n_s, None)
-        options = self.reformulation.switch_options(
+        options = ref.switch_options(
             first.sets,
             out["side"][later].min(axis=0),
             out["point"][later].min(axis=0),
@@ -529,7 +538,6 @@ class StepProblem:
         t_first = float(starts[first.boundary])
         hbar = self.step_length / n_fe
         lo, hi = (bound * hbar for bound in self.options.step_bounds)
-        ref = self.reformulation
         candidates = []
         for option in options:
             signal = _wrong_sign(option.entering, option.leaving, out["point"], out["side"])
