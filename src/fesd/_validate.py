@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 import numbers
+from collections.abc import Container
 
 import casadi as ca
 import numpy as np
@@ -22,6 +23,7 @@ __all__ = [
     "check_int",
     "check_number",
     "check_positive",
+    "check_symbols",
     "is_int",
     "is_number",
     "symbol_id",
@@ -162,3 +164,14 @@ def symbol_id(sym: ca.SX) -> int:
 def symbol_ids(expr: ca.SX) -> dict[int, str]:
     """The symbols ``expr`` depends on: identity -> name (the name for messages)."""
     return {symbol_id(s): str(s) for s in ca.symvar(expr)}
+
+
+def check_symbols(name: str, expr: ca.SX, known: Container[int], what: str) -> None:
+    """``expr`` depends on no symbol outside ``known`` (identities, `symbol_ids`).
+
+    Raises ``ValueError("{name}: depends on [names], which are not {what}")``,
+    the foreign symbols sorted by name.
+    """
+    foreign = sorted(n for k, n in symbol_ids(expr).items() if k not in known)
+    if foreign:
+        raise ValueError(f"{name}: depends on {foreign}, which are not {what}")

@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from fesd._validate import symbol_id, symbol_ids
+from fesd._validate import check_symbols, symbol_id, symbol_ids
 from fesd.numeric import NumericFunction
 
 __all__ = ["FilippovModel", "FilippovSubsystem", "FiniteCheck", "StepForm", "as_column"]
@@ -397,12 +397,10 @@ class FilippovModel:
         return ca.SX(t)
 
     def _check_dependencies(self, expr: ca.SX, name: str) -> None:
-        foreign = sorted(n for h, n in symbol_ids(expr).items() if h not in self._allowed)
-        if foreign:
-            what = "states, controls or parameters"
-            if self.time_dependent:
-                what = "states, controls, parameters or the time t"
-            raise ValueError(f"{name}: depends on {foreign}, which are not {what} of the model")
+        what = "states, controls or parameters"
+        if self.time_dependent:
+            what = "states, controls, parameters or the time t"
+        check_symbols(name, expr, self._allowed, f"{what} of the model")
 
     # -- sizes and accessors --------------------------------------------------
 

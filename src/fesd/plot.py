@@ -127,13 +127,13 @@ def save_format(path: str | PathLike) -> str:
     return suffix
 
 
-def _check_path(path: str | PathLike | None) -> None:
+def check_path(path: str | PathLike | None) -> None:
     """Reject an unsupported file extension before any drawing."""
     if path is not None:
         save_format(path)
 
 
-def _new_figure(
+def new_figure(
     heights: Sequence[float], *, managed: bool, width: float = 7.5, side: float = 0.0
 ) -> tuple[Figure, list[Axes], Axes | None]:
     """A figure with stacked axes sharing the time axis, and optionally one on the right.
@@ -171,7 +171,7 @@ def _time_label(symbol: str, name: str, time_unit: str | None) -> str:
     return f"{name} ${symbol}${unit}"
 
 
-def _finish(
+def finish_figure(
     fig: Figure,
     path: str | PathLike | None,
     title: str | None,
@@ -647,7 +647,7 @@ def plot_simulation(
     >>> fig = plot_simulation(res, exact=b.exact, model=b.model, phase_plane=True,
     ...                       path="spiral.png")  # doctest: +SKIP
     """
-    _check_path(path)
+    check_path(path)
     t = np.asarray(result.t, dtype=float)
     x = np.asarray(result.x, dtype=float).reshape(len(t), -1)
     h = np.asarray(result.h, dtype=float)
@@ -658,7 +658,7 @@ def plot_simulation(
         raise ValueError(f"model: has {model.n_x} states, the result {n_x}")
     shown = _state_indices(states, n_x, model)
 
-    fig, (ax_x, ax_h, ax_th), ax_pp = _new_figure(
+    fig, (ax_x, ax_h, ax_th), ax_pp = new_figure(
         [2.3, 2.3, 2.3], managed=path is None, side=5.2 if pair else 0.0
     )
 
@@ -722,7 +722,7 @@ def plot_simulation(
         # At the top of its column: the legend below gets the height left.
         ax_pp.set_anchor("N")
         legend_axes.append(ax_pp)
-    return _finish(fig, path, title, label_axes=[ax_x], legend_axes=legend_axes)
+    return finish_figure(fig, path, title, label_axes=[ax_x], legend_axes=legend_axes)
 
 
 def _state_indices(
@@ -997,15 +997,15 @@ def plot_phase_plane(
     matplotlib.figure.Figure
         With one axis, the phase plane.
     """
-    _check_path(path)
+    check_path(path)
     x = np.asarray(result.x, dtype=float)
     n_x = x.reshape(len(result.t), -1).shape[1]
     pair = _phase_pair(tuple(states), n_x)
     if model is not None and model.n_x != n_x:
         raise ValueError(f"model: has {model.n_x} states, the result {n_x}")
-    fig, (ax,), _ = _new_figure([6.4], managed=path is None, width=5.6)
+    fig, (ax,), _ = new_figure([6.4], managed=path is None, width=5.6)
     _draw_phase_plane(ax, result, _state_curve(result), model=model, exact=exact, states=pair)
-    return _finish(fig, path, title, legend_axes=[ax])
+    return finish_figure(fig, path, title, legend_axes=[ax])
 
 
 # -- optimal control ----------------------------------------------------------------------
@@ -1200,7 +1200,7 @@ def plot_ocp(
     >>> rows = compare_sliding_mode()  # doctest: +SKIP
     >>> fig = plot_ocp(**sliding_mode_plot_data(rows), path="sm.png")  # doctest: +SKIP
     """
-    _check_path(path)
+    check_path(path)
     results = _as_results(results)
     n_x, n_u = _sizes(results)
     references = dict(references or {})
@@ -1236,7 +1236,7 @@ def plot_ocp(
     heights += [1.9] if n_u else []
     heights += [1.9] if references else []
     heights += [0.45 + 0.32 * len(rows)] if any(ev for _, ev in rows) else []
-    fig, axes, _ = _new_figure([*heights, 1.9], managed=path is None, width=10.0)
+    fig, axes, _ = new_figure([*heights, 1.9], managed=path is None, width=10.0)
     panels = iter(axes)
     for g, (label, idx) in enumerate(groups):
         _draw_ocp_states(next(panels), cmp, g, label, idx, s_bounds)
@@ -1270,7 +1270,7 @@ def plot_ocp(
     for ax in axes:
         ax.grid(True, lw=0.4, alpha=0.5, axis="x" if ax.get_gid() == "events" else "both")
     objective = _objective_line(results)
-    return _finish(fig, path, f"{title}\n{objective}" if title else objective)
+    return finish_figure(fig, path, f"{title}\n{objective}" if title else objective)
 
 
 @dataclass(frozen=True)

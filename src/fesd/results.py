@@ -14,7 +14,7 @@ from typing import TYPE_CHECKING, Any, ClassVar, TypeVar
 import casadi as ca
 import numpy as np
 
-from fesd._validate import is_number, symbol_ids
+from fesd._validate import check_symbols, is_number, symbol_ids
 from fesd.mpcc import NlpSolveStats
 
 if TYPE_CHECKING:
@@ -726,9 +726,7 @@ class OcpResult(Outcome, _Saved):
         if not isinstance(expr, ca.SX):
             raise ValueError(f"expr: expected a CasADi SX expression, got {type(expr).__name__}")
         known = {k for a in (x, u, p, T) for k in symbol_ids(a)}
-        foreign = sorted(n for k, n in symbol_ids(expr).items() if k not in known)
-        if foreign:
-            raise ValueError(f"expr: depends on {foreign}, which are not x, u, p or T")
+        check_symbols("expr", expr, known, "x, u, p or T")
         n_pts = self.x.shape[0]
         n_el, n_int = n_pts - 1, self.u.shape[0]
         # The interval of each point: the one its element belongs to.

@@ -34,7 +34,7 @@ from collections.abc import Sequence
 import casadi as ca
 import numpy as np
 
-from fesd._validate import as_vector, check_number, symbol_id, symbol_ids
+from fesd._validate import as_vector, check_number, check_symbols, symbol_id, symbol_ids
 from fesd.model import as_column
 
 __all__ = ["ContactModel"]
@@ -283,12 +283,8 @@ class ContactModel:
     def _depends(self, name: str, expr: ca.SX, allowed: tuple[str, ...]) -> None:
         ok = set().union(*(self._ids[a] for a in allowed))
         every = set().union(*self._ids.values())
+        check_symbols(name, expr, every, "q, v, u or p of the model")
         deps = symbol_ids(expr)
-        foreign = sorted(n for h, n in deps.items() if h not in every)
-        if foreign:
-            raise ValueError(
-                f"{name}: depends on {foreign}, which are not q, v, u or p of the model"
-            )
         wrong = sorted(n for h, n in deps.items() if h not in ok)
         if wrong:
             raise ValueError(

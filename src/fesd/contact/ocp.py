@@ -32,7 +32,7 @@ from dataclasses import dataclass, replace
 import casadi as ca
 import numpy as np
 
-from fesd._validate import as_vector, check_number, symbol_ids
+from fesd._validate import as_vector, check_number, check_symbols, symbol_ids
 from fesd.contact.model import ContactModel
 from fesd.contact.simulate import ContactPhase, Impact, contact_events, phases_of
 from fesd.contact.time_freezing import TimeFreezing, TimeFreezingOptions
@@ -288,10 +288,8 @@ class ContactOcp:
             if self.T.is_symbolic():
                 allowed.append(self.T)
         known = {k for a in allowed for k in symbol_ids(a)}
-        foreign = sorted(n for k, n in symbol_ids(expr).items() if k not in known)
-        if foreign:
-            where = "q, v, u, p" + (", t or T" if allow_t else " (an integral may not use t)")
-            raise ValueError(f"{name}: depends on {foreign}, which are not {where}")
+        where = "q, v, u, p" + (", t or T" if allow_t else " (an integral may not use t)")
+        check_symbols(name, expr, known, where)
         return ca.vec(expr)
 
     # -- the reformulated problem -----------------------------------------------

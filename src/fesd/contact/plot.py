@@ -17,7 +17,7 @@ from matplotlib.figure import Figure
 
 from fesd.contact.ocp import ContactOcpResult
 from fesd.contact.simulate import ContactSimResult
-from fesd.plot import _check_path, _finish, _new_figure
+from fesd.plot import check_path, finish_figure, new_figure
 
 __all__ = ["PHASE_COLORS", "plot_contact"]
 
@@ -49,8 +49,8 @@ def plot_contact(
         raise ValueError(
             f"result: expected a ContactSimResult or ContactOcpResult, got {type(result).__name__}"
         )
-    _check_path(path)
-    fig, (ax_q, ax_v), _ = _new_figure([2.2, 2.2], managed=path is None)
+    check_path(path)
+    fig, (ax_q, ax_v), _ = new_figure([2.2, 2.2], managed=path is None)
     t, q, v = result.t, result.q, result.v
     for i in range(q.shape[1]):
         ax_q.plot(t, q[:, i], color=f"C{i}", gid=f"q{i}", label=f"$q_{i}$")
@@ -72,4 +72,4 @@ def plot_contact(
     inset.set_ylabel("$t$", fontsize="x-small", labelpad=0)
     inset.tick_params(labelsize="xx-small")
     inset.set_title("clock", fontsize="x-small", pad=2)
-    return _finish(fig, path, title or "contact model in physical time")
+    return finish_figure(fig, path, title or "contact model in physical time")

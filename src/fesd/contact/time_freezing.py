@@ -116,7 +116,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from fesd._validate import check_bool, check_positive, symbol_ids
+from fesd._validate import check_bool, check_positive, check_symbols, symbol_ids
 from fesd.contact.model import ContactModel
 from fesd.model import FilippovModel, as_column
 
@@ -289,9 +289,7 @@ class TimeFreezing:
                 raise ValueError("quadrature: expected at least one running cost, got none")
             self._n_quadrature = int(lagrange.numel())
             allowed = symbol_ids(ca.vertcat(model.q, model.v, model.u, model.p))
-            foreign = sorted(n for h, n in symbol_ids(lagrange).items() if h not in allowed)
-            if foreign:
-                raise ValueError(f"quadrature: depends on {foreign}, which are not q, v, u or p")
+            check_symbols("quadrature", lagrange, allowed, "q, v, u or p")
             parts.append(ca.SX.sym("ell", self._n_quadrature))
         self._has_tau = check_bool("numerical_time", numerical_time)
         self.tau = ca.SX.sym("tau") if self._has_tau else None

@@ -27,6 +27,7 @@ from fesd._validate import (
     as_vector,
     check_int,
     check_positive,
+    check_symbols,
     is_number,
     symbol_ids,
 )
@@ -228,12 +229,8 @@ class Ocp:
             raise ValueError(f"{name}: expected a CasADi SX expression, got {type(expr).__name__}")
         allowed = [self.x, self.u, self.p] + ([self.T] if allow_T and self.T.is_symbolic() else [])
         known = {k for a in allowed for k in symbol_ids(a)}
-        foreign = sorted(name for k, name in symbol_ids(expr).items() if k not in known)
-        if foreign:
-            raise ValueError(
-                f"{name}: depends on {foreign}, which are not states, controls, parameters "
-                "or the final time of the problem"
-            )
+        what = "states, controls, parameters or the final time of the problem"
+        check_symbols(name, expr, known, what)
         return ca.vec(expr)
 
     # -- transcription -------------------------------------------------------
