@@ -40,14 +40,8 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from fesd.contact import (
-    ContactModel,
-    ContactOcp,
-    TimeFreezingOptions,
-    elastic_constants,
-    simulate_contact,
-)
-from fesd.contact.reference import contact_reference
+from fesd.contact import ContactModel, elastic_constants, simulate_contact
+from fesd.gallery import ocp_examples
 
 G = 9.81
 HERE = Path(__file__).resolve().parent
@@ -126,30 +120,17 @@ def case_landing(repeats: int) -> dict:
 
 
 def case_ocp(repeats: int, n_intervals: int) -> dict:
-    q, v, u = ca.SX.sym("q", 2), ca.SX.sym("v", 2), ca.SX.sym("u")
-    box = ContactModel(q, v, f_c=q[1], f_v=ca.vertcat(u, -G), e=0.0, mu=0.3, u=u)
+    box = ocp_examples.push_box_model()
+    T = ocp_examples.PUSH_BOX["t_final"]
     out = {}
     for method in ("fesd", "time_stepping"):
 
         def solve(method=method):
-            ocp = ContactOcp(
-                box,
-                t_final=2.0,
-                n_intervals=n_intervals,
-                n_elements=2,
-                n_stages=3,
-                method=method,
-                time_freezing=TimeFreezingOptions(aux_acceleration=100.0),
-            )
-            ocp.minimize(ocp.integral(u**2))
-            ocp.subject_to(ocp.at_t0(ca.vertcat(q, v)) == [0, 0, 0, 0])
-            ocp.subject_to(ocp.at_tf(q[0]) == 1.0)
-            ocp.subject_to(ocp.at_tf(v[0]) == 0.0)
-            return ocp.solve(q_guess=lambda t: [t / 2, 0.0], u_guess=[3.0])
+            ocp, guess = ocp_examples.push_box_ocp(method, n_intervals, model=box)
+            return ocp.solve(**guess)
 
         cpu, res = best_cpu(repeats, solve)
-        ref = contact_reference(box, [0, 0], [0, 0], 2.0, u=res.u)
-        err = float(np.max(np.abs(np.r_[res.q_final - ref.q_final, res.v_final - ref.v_final])))
+        _, err = ocp_examples.contact_referee(box, res, [0, 0], [0, 0], T)
         out[method] = {
             "status": str(res.status),
             "cpu_s_per_solve": cpu,
@@ -166,35 +147,17 @@ def case_ocp(repeats: int, n_intervals: int) -> dict:
 def case_ball_ocp(repeats: int) -> dict:
     """The ball with thrust of tests/test_contact.py (rest at 1 m to rest at 0.8 m,
     bouncing, switched elastic impacts), FESD and time stepping."""
-    y, v, u = ca.SX.sym("y"), ca.SX.sym("v"), ca.SX.sym("u")
-    ball = ContactModel(y, v, f_c=y, f_v=-G + u, e=0.8, u=u)
-    T = 1.2
-    guess = contact_reference(ball, [1.0], [0.0], T, u=[0.0])
+    ball = ocp_examples.ball_thrust_model()
+    T = ocp_examples.BALL_THRUST["t_final"]
     out = {}
     for method in ("fesd", "time_stepping"):
 
         def solve(method=method):
-            ocp = ContactOcp(
-                ball,
-                t_final=T,
-                n_intervals=6,
-                n_elements=3,
-                n_stages=3,
-                method=method,
-                time_freezing=TimeFreezingOptions(elastic="switched", aux_acceleration=10.0),
-            )
-            ocp.minimize(ocp.integral(u**2))
-            ocp.subject_to(ocp.at_t0(ca.vertcat(y, v)) == [1.0, 0.0])
-            ocp.subject_to(ocp.at_tf(ca.vertcat(y, v)) == [0.8, 0.0])
-            return ocp.solve(
-                q_guess=lambda t: guess.state_at(min(t, T))[0],
-                v_guess=lambda t: guess.state_at(min(t, T))[1],
-                u_guess=[0.0],
-            )
+            ocp, guess = ocp_examples.ball_thrust_ocp(method, model=ball)
+            return ocp.solve(**guess)
 
         cpu, res = best_cpu(repeats, solve)
-        ref = contact_reference(ball, [1.0], [0.0], T, u=res.u)
-        err = float(np.max(np.abs(np.r_[res.q_final - ref.q_final, res.v_final - ref.v_final])))
+        _, err = ocp_examples.contact_referee(ball, res, [1.0], [0.0], T)
         out[method] = {
             "status": str(res.status),
             "cpu_s_per_solve": cpu,

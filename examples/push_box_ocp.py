@@ -10,39 +10,21 @@ and the speed of time makes up for it). The optimum sticks while the force
 is below ``mu g``, slides, and sticks again inside a control interval; FESD
 places that on an element boundary. The optimal controls are then replayed
 by the event-driven referee, independent of time-freezing, and the terminal
-states compared; standard time stepping on the same grid is shown too.
+states compared; standard time stepping on the same grid is shown too. The
+problem is written in `fesd.gallery.ocp_examples.push_box_ocp` (shared with
+the tests and benchmarks/contact.py).
 
 Run:  python examples/push_box_ocp.py [--intervals 8] [--plot push_box.png]
 """
 
 import argparse
 
-import casadi as ca
 import numpy as np
 
-from fesd.contact import ContactModel, ContactOcp, TimeFreezingOptions
 from fesd.contact.plot import plot_contact
-from fesd.contact.reference import contact_reference
+from fesd.gallery import ocp_examples
 
-G, MU, T, TARGET = 9.81, 0.3, 2.0, 1.0
-
-
-def solve(model: ContactModel, n_intervals: int, method: str):
-    q, v, u = model.q, model.v, model.u
-    ocp = ContactOcp(
-        model,
-        t_final=T,
-        n_intervals=n_intervals,
-        n_elements=2,
-        n_stages=3,
-        method=method,
-        time_freezing=TimeFreezingOptions(aux_acceleration=100.0),
-    )
-    ocp.minimize(ocp.integral(u**2))
-    ocp.subject_to(ocp.at_t0(ca.vertcat(q, v)) == [0, 0, 0, 0])
-    ocp.subject_to(ocp.at_tf(q[0]) == TARGET)
-    ocp.subject_to(ocp.at_tf(v[0]) == 0.0)
-    return ocp.solve(q_guess=lambda t: [TARGET * t / T, 0.0], u_guess=[3.0])
+T = ocp_examples.PUSH_BOX["t_final"]
 
 
 def main() -> None:
@@ -51,13 +33,12 @@ def main() -> None:
     parser.add_argument("--plot", help="write a plot to this file")
     args = parser.parse_args()
 
-    q, v, u = ca.SX.sym("q", 2), ca.SX.sym("v", 2), ca.SX.sym("u")
-    box = ContactModel(q, v, f_c=q[1], f_v=ca.vertcat(u, -G), e=0.0, mu=MU, u=u, name="box")
+    box = ocp_examples.push_box_model()
     results = {}
     for method in ("fesd", "time_stepping"):
-        res = solve(box, args.intervals, method)
-        ref = contact_reference(box, [0, 0], [0, 0], T, u=res.u)
-        error = np.max(np.abs(np.r_[res.q_final - ref.q_final, res.v_final - ref.v_final]))
+        ocp, guess = ocp_examples.push_box_ocp(method, args.intervals, model=box)
+        res = ocp.solve(**guess)
+        ref, error = ocp_examples.contact_referee(box, res, [0, 0], [0, 0], T)
         results[method] = (res, ref, error)
         print(
             f"{method:>13}: {res.status}, cost {res.cost:.10f}, "

@@ -23,6 +23,7 @@ from fesd.contact import (
     simulate_contact,
 )
 from fesd.contact.reference import contact_reference
+from fesd.gallery import ocp_examples
 from fesd.optimal_control import FreeTime
 
 G = 9.81
@@ -331,25 +332,11 @@ def test_state_dependent_mass_checked_at_initial_state() -> None:
 def _push_box_ocp(method: str):
     """Push a box resting on the ground (e = 0, mu = 0.3) by a horizontal force
     to x = 1 at rest at T = 2, minimising int u^2 dt (physical time)."""
-    q, v, u = ca.SX.sym("q", 2), ca.SX.sym("v", 2), ca.SX.sym("u")
-    model = ContactModel(q, v, f_c=q[1], f_v=ca.vertcat(u, -G), e=0.0, mu=0.3, u=u, name="box")
-    ocp = ContactOcp(
-        model,
-        t_final=2.0,
-        n_intervals=8,
-        n_elements=2,
-        n_stages=3,
-        method=method,
-        time_freezing=TimeFreezingOptions(aux_acceleration=100.0),
-    )
-    ocp.minimize(ocp.integral(u**2))
-    ocp.subject_to(ocp.at_t0(ca.vertcat(q, v)) == [0, 0, 0, 0])
-    ocp.subject_to(ocp.at_tf(q[0]) == 1.0)
-    ocp.subject_to(ocp.at_tf(v[0]) == 0.0)
-    res = ocp.solve(q_guess=lambda t: [t / 2, 0.0], u_guess=[3.0])
+    model = ocp_examples.push_box_model()
+    ocp, guess = ocp_examples.push_box_ocp(method, n_intervals=8, model=model)
+    res = ocp.solve(**guess)
     assert res.status == "solved", res.message
-    ref = contact_reference(model, [0, 0], [0, 0], 2.0, u=res.u)
-    error = float(np.max(np.abs(np.r_[res.q_final - ref.q_final, res.v_final - ref.v_final])))
+    ref, error = ocp_examples.contact_referee(model, res, [0, 0], [0, 0], 2.0)
     return res, ref, error
 
 
@@ -414,31 +401,14 @@ def test_contact_ocp_through_impacts_against_referee() -> None:
     """A ball with a vertical thrust u, from rest at 1 m to rest at 0.8 m at
     T = 1.2, minimising int u^2 dt: the optimum found bounces (elastic impacts,
     e = 0.8, in the switched auxiliary dynamics, which are piecewise polynomial)."""
-    y, v, u = ca.SX.sym("y"), ca.SX.sym("v"), ca.SX.sym("u")
-    ball = ContactModel(y, v, f_c=y, f_v=-G + u, e=0.8, u=u)
+    ball = ocp_examples.ball_thrust_model()
     T = 1.2
-    ocp = ContactOcp(
-        ball,
-        t_final=T,
-        n_intervals=6,
-        n_elements=3,
-        n_stages=3,
-        time_freezing=TimeFreezingOptions(elastic="switched", aux_acceleration=10.0),
-    )
-    ocp.minimize(ocp.integral(u**2))
-    ocp.subject_to(ocp.at_t0(ca.vertcat(y, v)) == [1.0, 0.0])
-    ocp.subject_to(ocp.at_tf(ca.vertcat(y, v)) == [0.8, 0.0])
-    guess = contact_reference(ball, [1.0], [0.0], T, u=[0.0])  # free fall and bounces
-    res = ocp.solve(
-        q_guess=lambda t: guess.state_at(min(t, T))[0],
-        v_guess=lambda t: guess.state_at(min(t, T))[1],
-        u_guess=[0.0],
-    )
+    ocp, guess = ocp_examples.ball_thrust_ocp(model=ball)
+    res = ocp.solve(**guess)
     assert res.status == "solved", res.message
     assert len(res.impacts) >= 1
-    ref = contact_reference(ball, [1.0], [0.0], T, u=res.u)
+    ref, error = ocp_examples.contact_referee(ball, res, [1.0], [0.0], T)
     np.testing.assert_allclose(res.impact_times, ref.event_times("impact"), atol=1e-8)
-    error = float(np.max(np.abs(np.r_[res.q_final - ref.q_final, res.v_final - ref.v_final])))
     # Free flight under constant thrust and the switched impact are polynomial:
     # measured 7e-14 (bound 1e-8). The clock is equidistant at the control
     # boundaries to 7e-16 (bound 1e-9); in the intervals with an impact the

@@ -5,6 +5,7 @@ from fesd.contact.ocp import ContactOcp, ContactOcpResult
 from fesd.contact.simulate import (
     ContactPhase,
     ContactSimResult,
+    ContactTrajectory,
     Impact,
     phases_of,
     physical_result,
@@ -18,6 +19,7 @@ __all__ = [
     "ContactOcpResult",
     "ContactPhase",
     "ContactSimResult",
+    "ContactTrajectory",
     "Impact",
     "TimeFreezing",
     "TimeFreezingOptions",

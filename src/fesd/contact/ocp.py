@@ -34,7 +34,7 @@ import numpy as np
 
 from fesd._validate import as_vector, check_number, check_symbols, symbol_ids
 from fesd.contact.model import ContactModel
-from fesd.contact.simulate import ContactPhase, Impact, contact_events, phases_of
+from fesd.contact.simulate import ContactPhase, ContactTrajectory, Impact, contact_events
 from fesd.contact.time_freezing import TimeFreezing, TimeFreezingOptions
 from fesd.model import as_column
 from fesd.optimal_control import (
@@ -62,7 +62,7 @@ SPEED_BOUNDS = (1.0, 25.0)
 
 
 @dataclass(frozen=True, eq=False)
-class ContactOcpResult:
+class ContactOcpResult(ContactTrajectory):
     """A `ContactOcp` solution, read in physical time.
 
     Attributes
@@ -119,27 +119,11 @@ class ContactOcpResult:
         return self.v[0]
 
     @property
-    def q_final(self) -> np.ndarray:
-        return self.q[-1]
-
-    @property
-    def v_final(self) -> np.ndarray:
-        return self.v[-1]
-
-    @property
     def grid_error(self) -> float:
         """``max_k |t_k - k T / N|``: how far the control grid is from equidistant
         in physical time."""
         N = len(self.t_controls) - 1
         return float(np.max(np.abs(self.t_controls - np.linspace(0.0, self.T, N + 1))))
-
-    @property
-    def impact_times(self) -> np.ndarray:
-        return np.array([imp.t for imp in self.impacts], dtype=float)
-
-    def phases_of(self, contact: int, kind: str | None = None) -> tuple[ContactPhase, ...]:
-        """The phases of one contact, optionally of one kind."""
-        return phases_of(self.phases, contact, kind)
 
 
 class ContactOcp:

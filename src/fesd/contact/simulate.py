@@ -28,6 +28,7 @@ __all__ = [
     "PHASE_KINDS",
     "ContactPhase",
     "ContactSimResult",
+    "ContactTrajectory",
     "Impact",
     "contact_events",
     "physical_result",
@@ -89,8 +90,38 @@ class ContactPhase:
     tau_end: float
 
 
+class ContactTrajectory:
+    """What a contact simulation and a contact OCP solution read alike.
+
+    A base of `ContactSimResult` and `fesd.contact.ContactOcpResult`, which
+    have the fields ``q``, ``v`` (per element boundary), ``impacts`` and
+    ``phases``.
+    """
+
+    q: np.ndarray
+    v: np.ndarray
+    impacts: tuple[Impact, ...]
+    phases: tuple[ContactPhase, ...]
+
+    @property
+    def q_final(self) -> np.ndarray:
+        return self.q[-1]
+
+    @property
+    def v_final(self) -> np.ndarray:
+        return self.v[-1]
+
+    @property
+    def impact_times(self) -> np.ndarray:
+        return np.array([imp.t for imp in self.impacts], dtype=float)
+
+    def phases_of(self, contact: int, kind: str | None = None) -> tuple[ContactPhase, ...]:
+        """The phases of one contact, optionally of one kind."""
+        return phases_of(self.phases, contact, kind)
+
+
 @dataclass(frozen=True, eq=False)
-class ContactSimResult:
+class ContactSimResult(ContactTrajectory):
     """A time-freezing simulation read in physical time.
 
     Attributes
@@ -131,22 +162,6 @@ class ContactSimResult:
     def t_final(self) -> float:
         """Physical time reached."""
         return float(self.t[-1])
-
-    @property
-    def q_final(self) -> np.ndarray:
-        return self.q[-1]
-
-    @property
-    def v_final(self) -> np.ndarray:
-        return self.v[-1]
-
-    @property
-    def impact_times(self) -> np.ndarray:
-        return np.array([imp.t for imp in self.impacts], dtype=float)
-
-    def phases_of(self, contact: int, kind: str | None = None) -> tuple[ContactPhase, ...]:
-        """The phases of one contact, optionally of one kind."""
-        return phases_of(self.phases, contact, kind)
 
     def summary(self) -> str:
         """Impacts and phases, one line each."""

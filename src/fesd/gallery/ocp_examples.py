@@ -14,8 +14,19 @@
   discretisation with fesd: its terminal error is the referee. fesd's own
   simulation is never used to certify fesd's optimal controls.
 
+Two contact problems in physical time (`fesd.contact.ContactOcp`), judged
+by the event-driven contact referee (`fesd.contact.reference`):
+
+* **Pushing a box** (`push_box_ocp`): a box resting on the ground
+  (``e = 0``, ``mu = 0.3``) pushed by a horizontal force to ``x = 1`` at rest
+  at ``T = 2``, minimising ``int u^2 dt``: it sticks, slides and sticks again
+  inside a control interval.
+* **A ball with thrust** (`ball_thrust_ocp`): from rest at 1 m to rest at
+  0.8 m at ``T = 1.2`` through bounces (``e = 0.8``, switched elastic
+  impacts), minimising ``int u^2 dt``.
+
 Only the public API of fesd is used; the command line (``fesd ocp ...``),
-the examples and the tests share these functions.
+the examples, the benchmarks and the tests share these functions.
 """
 
 from __future__ import annotations
@@ -27,6 +38,13 @@ from collections.abc import Sequence
 import casadi as ca
 import numpy as np
 
+from fesd.contact import (
+    ContactModel,
+    ContactOcp,
+    ContactOcpResult,
+    TimeFreezingOptions,
+)
+from fesd.contact.reference import ContactReference, contact_reference
 from fesd.model import FilippovModel
 from fesd.optimal_control import METHODS, Ocp
 from fesd.progress import Progress, ProgressArg, reporter
@@ -36,9 +54,12 @@ from fesd.rk import EXPLICIT_SCHEMES, tableau
 from fesd.status import Status
 
 __all__ = [
+    "BALL_THRUST",
     "ERROR_COLUMN",
     "EVENT_CONTROLS",
+    "GRAVITY",
     "METHOD_NAMES",
+    "PUSH_BOX",
     "Q_TARGET",
     "REFERENCE_TOLERANCES",
     "ROUNDING_LEVEL",
@@ -53,11 +74,16 @@ __all__ = [
     "V_STAR",
     "X0",
     "X0_STAR",
+    "ball_thrust_model",
+    "ball_thrust_ocp",
     "compare_sliding_mode",
     "compare_stewart_anitescu",
+    "contact_referee",
     "format_guess_table",
     "format_table",
     "format_verdicts",
+    "push_box_model",
+    "push_box_ocp",
     "reference_resimulate",
     "sliding_mode_model",
     "sliding_mode_ocp",
@@ -591,3 +617,103 @@ def stewart_anitescu_plot_data(rows: Sequence[dict]) -> dict:
         "model": model,
         "state_labels": ("$x$",),
     }
+
+
+# -- contact OCPs ------------------------------------------------------------------
+
+#: Gravity of the contact examples [m/s^2].
+GRAVITY = 9.81
+
+#: The box-pushing problem: horizon, friction coefficient, target position.
+PUSH_BOX = {"t_final": 2.0, "mu": 0.3, "target": 1.0}
+
+#: The ball with thrust: horizon, restitution, initial and final height.
+BALL_THRUST = {"t_final": 1.2, "e": 0.8, "y0": 1.0, "y_final": 0.8}
+
+
+def push_box_model() -> ContactModel:
+    """A box on the ground: ``q = (x, y)``, ``f_c = y``, horizontal force ``u``."""
+    q, v, u = ca.SX.sym("q", 2), ca.SX.sym("v", 2), ca.SX.sym("u")
+    return ContactModel(
+        q, v, f_c=q[1], f_v=ca.vertcat(u, -GRAVITY), e=0.0, mu=PUSH_BOX["mu"], u=u, name="box"
+    )
+
+
+def push_box_ocp(
+    method: str = "fesd", n_intervals: int = 8, model: ContactModel | None = None
+) -> tuple[ContactOcp, dict]:
+    """The box-pushing OCP (`PUSH_BOX`) and the keywords of its ``solve`` (guesses).
+
+    Radau IIA ``n_s = 3``, 2 elements per interval, auxiliary acceleration 100.
+    ``model``: `push_box_model` unless given.
+    """
+    model = push_box_model() if model is None else model
+    q, v, u = model.q, model.v, model.u
+    T, target = PUSH_BOX["t_final"], PUSH_BOX["target"]
+    ocp = ContactOcp(
+        model,
+        t_final=T,
+        n_intervals=n_intervals,
+        n_elements=2,
+        n_stages=3,
+        method=method,
+        time_freezing=TimeFreezingOptions(aux_acceleration=100.0),
+    )
+    ocp.minimize(ocp.integral(u**2))
+    ocp.subject_to(ocp.at_t0(ca.vertcat(q, v)) == [0, 0, 0, 0])
+    ocp.subject_to(ocp.at_tf(q[0]) == target)
+    ocp.subject_to(ocp.at_tf(v[0]) == 0.0)
+    guess = {"q_guess": lambda t: [target * t / T, 0.0], "u_guess": [3.0]}
+    return ocp, guess
+
+
+def ball_thrust_model() -> ContactModel:
+    """A ball over the ground: height ``y``, ``f_c = y``, vertical thrust ``u``."""
+    y, v, u = ca.SX.sym("y"), ca.SX.sym("v"), ca.SX.sym("u")
+    return ContactModel(
+        y, v, f_c=y, f_v=-GRAVITY + u, e=BALL_THRUST["e"], u=u, name="ball with thrust"
+    )
+
+
+def ball_thrust_ocp(
+    method: str = "fesd", model: ContactModel | None = None
+) -> tuple[ContactOcp, dict]:
+    """The ball-with-thrust OCP (`BALL_THRUST`) and the keywords of its ``solve``.
+
+    6 control intervals, Radau IIA ``n_s = 3``, 3 elements each, switched
+    elastic impacts with auxiliary acceleration 10. The guess is the
+    uncontrolled motion (free fall and bounces) by the referee.
+    """
+    model = ball_thrust_model() if model is None else model
+    y, v, u = model.q, model.v, model.u
+    T, y0 = BALL_THRUST["t_final"], BALL_THRUST["y0"]
+    ocp = ContactOcp(
+        model,
+        t_final=T,
+        n_intervals=6,
+        n_elements=3,
+        n_stages=3,
+        method=method,
+        time_freezing=TimeFreezingOptions(elastic="switched", aux_acceleration=10.0),
+    )
+    ocp.minimize(ocp.integral(u**2))
+    ocp.subject_to(ocp.at_t0(ca.vertcat(y, v)) == [y0, 0.0])
+    ocp.subject_to(ocp.at_tf(ca.vertcat(y, v)) == [BALL_THRUST["y_final"], 0.0])
+    free = contact_reference(model, [y0], [0.0], T, u=[0.0])
+    guess = {
+        "q_guess": lambda t: free.state_at(min(t, T))[0],
+        "v_guess": lambda t: free.state_at(min(t, T))[1],
+        "u_guess": [0.0],
+    }
+    return ocp, guess
+
+
+def contact_referee(
+    model: ContactModel, result: ContactOcpResult, q0, v0, t_final: float
+) -> tuple[ContactReference, float]:
+    """The referee's solution under ``result``'s controls from ``(q0, v0)`` over
+    ``[0, t_final]``, and the largest difference of ``result``'s final ``q`` and
+    ``v`` from it."""
+    ref = contact_reference(model, q0, v0, t_final, u=result.u)
+    diff = np.r_[result.q_final - ref.q_final, result.v_final - ref.v_final]
+    return ref, float(np.max(np.abs(diff)))
