@@ -950,6 +950,29 @@ def _methods(arg: list[str] | None, valid: list[str]) -> list[str]:
     return list(dict.fromkeys(names))
 
 
+def _tasks_of(args: argparse.Namespace, methods: list[str]) -> list[dict]:
+    """The runs the command line asks for; `UsageError` where an argument is wrong."""
+    if not (args.time_limit > 0 and math.isfinite(args.time_limit)):
+        raise UsageError(f"--time-limit: expected a positive number, got {args.time_limit}")
+    if not args.margin >= 0:
+        raise UsageError(f"--margin: expected a number >= 0, got {args.margin}")
+    if args.jobs < 1:
+        raise UsageError(f"--jobs: expected an integer >= 1, got {args.jobs}")
+    files = find_problems(args.dir, args.problems)
+    if not files:
+        raise UsageError(f"{args.dir}: no NOSBENCH problems (.json, .json.gz) match")
+    tasks = make_tasks(files, methods, args.time_limit, args.margin)
+    if PEER in methods:
+        if not args.mpecss_python or not Path(args.mpecss_python).is_file():
+            raise UsageError(
+                f"--methods {PEER}: --mpecss-python must name the python of a venv with "
+                f"mpecss installed, got {args.mpecss_python!r}"
+            )
+        for task in tasks:
+            task["peer_python"] = args.mpecss_python
+    return tasks
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     if argv[:1] == ["--child"]:
@@ -965,24 +988,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         # (By default fesd's methods; the peer only when named.)
         methods = _methods(args.methods, valid) if args.methods else list(METHODS)
-        if not (args.time_limit > 0 and math.isfinite(args.time_limit)):
-            raise UsageError(f"--time-limit: expected a positive number, got {args.time_limit}")
-        if not args.margin >= 0:
-            raise UsageError(f"--margin: expected a number >= 0, got {args.margin}")
-        if args.jobs < 1:
-            raise UsageError(f"--jobs: expected an integer >= 1, got {args.jobs}")
-        files = find_problems(args.dir, args.problems)
-        if not files:
-            raise UsageError(f"{args.dir}: no NOSBENCH problems (.json, .json.gz) match")
-        tasks = make_tasks(files, methods, args.time_limit, args.margin)
-        if PEER in methods:
-            if not args.mpecss_python or not Path(args.mpecss_python).is_file():
-                raise UsageError(
-                    f"--methods {PEER}: --mpecss-python must name the python of a venv with "
-                    f"mpecss installed, got {args.mpecss_python!r}"
-                )
-            for task in tasks:
-                task["peer_python"] = args.mpecss_python
+        tasks = _tasks_of(args, methods)
         start = time.perf_counter()
         if not args.summary_only:
             try:

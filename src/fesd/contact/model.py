@@ -99,6 +99,9 @@ class ContactModel:
         ball = ContactModel(q, v, f_c=q[1], f_v=[0, -9.81], e=0.8)
     """
 
+    #: Tangent Jacobian; None where there is no friction and no default (n_q != 2).
+    J_t: ca.SX | None
+
     def __init__(
         self,
         q: ca.SX,
@@ -116,6 +119,21 @@ class ContactModel:
         name: str = "contact model",
     ) -> None:
         self.name = name
+        n_q = self._init_symbols(q, v, u, p)
+        n_c = self._init_gaps(f_c)
+        self._init_coefficients(e, mu, n_c)
+        self.f_v = ca.SX.zeros(n_q) if f_v is None else as_column(f_v, "f_v")
+        if self.f_v.numel() != n_q:
+            raise ValueError(
+                f"f_v: expected {n_q} entries (one per entry of q), got {self.f_v.numel()}"
+            )
+        self._depends("f_v", self.f_v, ("q", "v", "u", "p"))
+        self.M = self._mass_matrix(M, n_q)
+        self._init_jacobians(J_n, J_t, n_q, n_c)
+
+    def _init_symbols(self, q, v, u, p) -> int:
+        """``q``, ``v``, ``u``, ``p`` checked (distinct symbols, as many ``v`` as ``q``);
+        returns ``n_q``."""
         self.q = _symbols(q, "q")
         self.v = _symbols(v, "v")
         n_q = int(self.q.numel())
@@ -135,7 +153,10 @@ class ContactModel:
             name: {symbol_id(s[i]) for i in range(s.numel())}
             for name, s in (("q", self.q), ("v", self.v), ("u", self.u), ("p", self.p))
         }
+        return n_q
 
+    def _init_gaps(self, f_c) -> int:
+        """The gap functions, each a function of ``q`` (and ``p``); returns ``n_c``."""
         self.f_c = as_column(f_c, "f_c")
         n_c = int(self.f_c.numel())
         if n_c == 0:
@@ -147,7 +168,10 @@ class ContactModel:
                     f"f_c: gap function {i} ({_short(self.f_c[i])}) does not depend on q; "
                     "a gap must change with the configuration"
                 )
+        return n_c
 
+    def _init_coefficients(self, e, mu, n_c: int) -> None:
+        """Restitution ``e`` in [0, 1] and friction ``mu >= 0``, per contact."""
         self.e = _per_contact(e, n_c, "e")
         if np.any((self.e < 0) | (self.e > 1)):
             i = int(np.flatnonzero((self.e < 0) | (self.e > 1))[0])
@@ -159,33 +183,14 @@ class ContactModel:
             i = int(np.flatnonzero(self.mu < 0)[0])
             raise ValueError(f"mu: expected friction coefficients >= 0, got mu[{i}] = {self.mu[i]}")
 
-        self.f_v = ca.SX.zeros(n_q) if f_v is None else as_column(f_v, "f_v")
-        if self.f_v.numel() != n_q:
-            raise ValueError(
-                f"f_v: expected {n_q} entries (one per entry of q), got {self.f_v.numel()}"
-            )
-        self._depends("f_v", self.f_v, ("q", "v", "u", "p"))
-
-        self.M = self._mass_matrix(M, n_q)
-
+    def _init_jacobians(self, J_n, J_t, n_q: int, n_c: int) -> None:
+        """The normal and tangent Jacobians, given or by default (``J_t`` only in the
+        plane, and needed where there is friction)."""
         if J_n is None:
             self.J_n = ca.jacobian(self.f_c, self.q).T
         else:
             self.J_n = self._matrix(J_n, (n_q, n_c), "J_n")
-        if J_t is None:
-            if n_q == 2:
-                self.J_t: ca.SX | None = ca.vertcat(self.J_n[1, :], -self.J_n[0, :])
-            else:
-                self.J_t = None
-                if np.any(self.mu > 0):
-                    i = int(np.flatnonzero(self.mu > 0)[0])
-                    raise ValueError(
-                        f"J_t: contact {i} has friction (mu = {self.mu[i]}), so its tangent "
-                        f"Jacobian is needed; give J_t of shape ({n_q}, {n_c}) or "
-                        f"({n_q}, {2 * n_c}) (the default exists only for a point in the "
-                        "plane, n_q = 2)"
-                    )
-        else:
+        if J_t is not None:
             self.J_t = self._matrix(J_t, (n_q, n_c), "J_t", also=(n_q, 2 * n_c))
             for i in np.flatnonzero(self.mu > 0):
                 block = self.J_t[:, self.tangent_columns(int(i))]
@@ -194,6 +199,18 @@ class ContactModel:
                         f"J_t: contact {int(i)} has friction (mu = {self.mu[i]}) but its "
                         "tangent directions are zero"
                     )
+        elif n_q == 2:
+            self.J_t = ca.vertcat(self.J_n[1, :], -self.J_n[0, :])
+        else:
+            self.J_t = None
+            if np.any(self.mu > 0):
+                i = int(np.flatnonzero(self.mu > 0)[0])
+                raise ValueError(
+                    f"J_t: contact {i} has friction (mu = {self.mu[i]}), so its tangent "
+                    f"Jacobian is needed; give J_t of shape ({n_q}, {n_c}) or "
+                    f"({n_q}, {2 * n_c}) (the default exists only for a point in the "
+                    "plane, n_q = 2)"
+                )
 
     # -- sizes ------------------------------------------------------------------
 

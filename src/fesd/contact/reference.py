@@ -255,26 +255,50 @@ def _impact(sys: _Contacts, y: np.ndarray, i: int, scale: float) -> np.ndarray:
     """The velocity after an impact of contact ``i`` (Darboux–Keller with Coulomb friction)."""
     q, v = y[: sys.n_q].copy(), y[sys.n_q :].copy()
     M, _, _, J_n, J_t, _, _ = sys.terms(q, v)
-    n = J_n[:, i]
-    cols = sys.cols[i]
-    T = J_t[:, cols]  # this contact's tangent directions
-    Minv = np.linalg.inv(M)
-    w_nn = n @ Minv @ n
-    W_nt = T.T @ Minv @ n
-    W_tt = T.T @ Minv @ T
-    mu, e = sys.mu[i], sys.e[i]
-    if e > 0 and cols and np.max(np.abs(W_nt)) > _ZERO * math.sqrt(w_nn * np.max(np.diag(W_tt))):
+    impulse = _ImpulseProcess(M, J_n[:, i], J_t[:, sys.cols[i]], sys.mu[i], i, scale)
+    e = sys.e[i]
+    w_nn, W_nt, W_tt = impulse.n @ impulse.Minv @ impulse.n, impulse.W_nt, impulse.W_tt
+    if (
+        e > 0
+        and sys.cols[i]
+        and np.max(np.abs(W_nt)) > _ZERO * math.sqrt(w_nn * np.max(np.diag(W_tt)))
+    ):
         raise ValueError(
             f"model: the referee's Newton law with friction needs contact {i}'s normal and "
             f"tangent decoupled by M (J_n^T M^-1 J_t = {W_nt} != 0)"
         )
+    v_c, P_c = impulse.run(v, None)
+    if e == 0:
+        return v_c
+    v_end, _ = impulse.run(v, (1 + e) * P_c)
+    return v_end
 
-    def direction_of(v: np.ndarray) -> np.ndarray:
+
+class _ImpulseProcess:
+    """The impulse process of one contact's impact: the velocity as a function of the
+    normal impulse ``P``, with sliding and sticking tangent directions.
+
+    ``n``: the contact's normal direction (column of ``J_n``), ``T``: its tangent
+    directions (columns of ``J_t``), ``mu``: its friction coefficient; ``scale``
+    sets what counts as a zero velocity.
+    """
+
+    def __init__(
+        self, M: np.ndarray, n: np.ndarray, T: np.ndarray, mu: float, contact: int, scale: float
+    ) -> None:
+        self.n, self.T, self.mu, self.contact, self.scale = n, T, mu, contact, scale
+        self.Minv = np.linalg.inv(M)
+        self.W_nt = T.T @ self.Minv @ n
+        self.W_tt = T.T @ self.Minv @ T
+        self.n_t = T.shape[1]
+
+    def direction_of(self, v: np.ndarray) -> np.ndarray:
         """dv/dP of the impulse process at ``v``: sliding directions slide, the others
         stick as long as the impulse that keeps them at rest is inside the cone."""
+        n, T, Minv, mu = self.n, self.T, self.Minv, self.mu
         v_t = T.T @ v
-        sigma = np.sign(v_t) * (np.abs(v_t) > _ZERO * scale)
-        held = [m for m in range(len(cols)) if sigma[m] == 0]
+        sigma = np.sign(v_t) * (np.abs(v_t) > _ZERO * self.scale)
+        held = [m for m in range(self.n_t) if sigma[m] == 0]
         while True:
             slide = n - mu * (T @ sigma)
             if not held:
@@ -289,40 +313,35 @@ def _impact(sys: _Contacts, y: np.ndarray, i: int, scale: float) -> np.ndarray:
                 sigma[m] = -np.sign(r[held.index(m)])  # it slips the way the impulse drives it
             held = [m for m in held if m not in out]
 
-    def process(v: np.ndarray, P_total: float | None) -> tuple[np.ndarray, float]:
+    def run(self, v: np.ndarray, P_total: float | None) -> tuple[np.ndarray, float]:
         """Run the impulse process to v_n = 0 (P_total None) or to P_total; return v, P."""
+        n, T, scale = self.n, self.T, self.scale
         P = 0.0
-        for _ in range(4 * len(cols) + 4):  # each piece ends a slip or the process
+        for _ in range(4 * self.n_t + 4):  # each piece ends a slip or the process
             v_n, v_t = n @ v, T.T @ v
             if P_total is None and v_n >= -_ZERO * scale:
                 return v, P
             if P_total is not None and P >= P_total * (1 - 1e-15):
                 return v, P
-            direction = direction_of(v)
+            direction = self.direction_of(v)
             rate_n, rate_t = n @ direction, T.T @ direction
             if rate_n <= 0:
                 raise ValueError(
-                    f"model: the impulse at contact {i} does not open it (Painleve-type "
-                    "friction); the referee cannot resolve this impact"
+                    f"model: the impulse at contact {self.contact} does not open it "
+                    "(Painleve-type friction); the referee cannot resolve this impact"
                 )
             step = -v_n / rate_n if P_total is None else P_total - P
-            for m in range(len(cols)):
+            for m in range(self.n_t):
                 if abs(v_t[m]) > _ZERO * scale and rate_t[m] * v_t[m] < 0:
                     step = min(step, -v_t[m] / rate_t[m])  # v_t,m reaches zero first
             v = v + step * direction
             P += step
-            snap = [m for m in range(len(cols)) if abs(T[:, m] @ v) <= _ZERO * scale]
+            snap = [m for m in range(self.n_t) if abs(T[:, m] @ v) <= _ZERO * scale]
             if snap:
                 # Exactly zero, within the rounding of the step.
                 Ts = T[:, snap]
-                v = v - Minv @ Ts @ np.linalg.solve(Ts.T @ Minv @ Ts, Ts.T @ v)
+                v = v - self.Minv @ Ts @ np.linalg.solve(Ts.T @ self.Minv @ Ts, Ts.T @ v)
         return v, P
-
-    v_c, P_c = process(v, None)
-    if e == 0:
-        return v_c
-    v_end, _ = process(v, (1 + e) * P_c)
-    return v_end
 
 
 def contact_reference(
@@ -509,12 +528,30 @@ def _settle(sys, t, y, normal, tangent, events, scale, *, first=False, trigger=N
         and abs(v_n[i]) <= _ZERO * scale
         and (normal[i] == CONTACT or sys.e[i] == 0 or first)
     ]
+    for combo in itertools.product(*_mode_options(sys, candidates, v_t, scale)):
+        new_n = np.array([c[0] for c in combo])
+        new_t = np.zeros(sys.n_dir, dtype=int)
+        for i, (_, modes) in enumerate(combo):
+            for j, m in zip(sys.cols[i], modes, strict=False):
+                new_t[j] = m
+        if _excluded_by(trigger, new_n, new_t):
+            continue
+        if _consistent(sys, y, candidates, new_n, new_t, v_t, scale):
+            _record(sys, t, y, normal, tangent, new_n, new_t, events, first)
+            return new_n, new_t, y
+    raise RuntimeError(f"contact_reference: no consistent contact mode at t = {t:.12g}")
+
+
+def _mode_options(sys, candidates: list[int], v_t: np.ndarray, scale: float) -> list[list]:
+    """Per contact, its possible ``(normal mode, tangent modes)`` in order of preference:
+    free only where it is no candidate; else in contact (each tangent direction at
+    rest sticking or sliding either way, a moving one sliding on), then free."""
     options = []
     for i in range(sys.n_c):
         if i not in candidates:
             options.append([(FREE, ())])
             continue
-        per_dir = []
+        per_dir: list[tuple[int, ...]] = []
         for j in sys.cols[i]:
             if abs(v_t[j]) <= _ZERO * scale:
                 per_dir.append((STICK, 1, -1))
@@ -523,37 +560,42 @@ def _settle(sys, t, y, normal, tangent, events, scale, *, first=False, trigger=N
         choices = [(CONTACT, modes) for modes in itertools.product(*per_dir)]
         choices.append((FREE, ()))
         options.append(choices)
-    for combo in itertools.product(*options):
-        new_n = np.array([c[0] for c in combo])
-        new_t = np.zeros(sys.n_dir, dtype=int)
-        for i, (_, modes) in enumerate(combo):
-            for j, m in zip(sys.cols[i], modes, strict=False):
-                new_t[j] = m
-        if trigger is not None:
-            i, (kind, j) = trigger
-            if kind == "slip" and new_n[i] == CONTACT and new_t[j] == STICK:
-                continue
-            if kind == "lift_off" and new_n[i] == CONTACT:
-                continue
-        a, lam_n, lam_t = sys.solve_mode(y, new_n, new_t)
-        force_scale = max(1.0, float(np.max(np.abs(lam_n))))
-        acc_n, acc_t = sys.accelerations(y, new_n, new_t)
-        tol = 1e-9 * max(force_scale, float(np.max(np.abs(a), initial=1.0)))
-        ok = True
-        for i in candidates:
-            if new_n[i] == CONTACT:
-                ok &= lam_n[i] >= -tol
-                for j in sys.cols[i]:
-                    if new_t[j] == STICK:
-                        ok &= abs(lam_t[j]) <= sys.mu[i] * lam_n[i] + tol
-                    elif abs(v_t[j]) <= _ZERO * scale:
-                        ok &= new_t[j] * acc_t[j] >= -tol  # slides the way it accelerates
-            else:
-                ok &= acc_n[i] >= -tol
-        if ok:
-            _record(sys, t, y, normal, tangent, new_n, new_t, events, first)
-            return new_n, new_t, y
-    raise RuntimeError(f"contact_reference: no consistent contact mode at t = {t:.12g}")
+    return options
+
+
+def _excluded_by(trigger, new_n: np.ndarray, new_t: np.ndarray) -> bool:
+    """Whether the event ``trigger`` (contact, (kind, direction)) rules the mode out:
+    after a slip the direction does not stick, after a lift-off the contact is open."""
+    if trigger is None:
+        return False
+    i, (kind, j) = trigger
+    if kind == "slip" and new_n[i] == CONTACT and new_t[j] == STICK:
+        return True
+    return bool(kind == "lift_off" and new_n[i] == CONTACT)
+
+
+def _consistent(
+    sys, y, candidates: list[int], new_n: np.ndarray, new_t: np.ndarray, v_t, scale: float
+) -> bool:
+    """Whether the mode is consistent at ``y``: contact forces inside the friction cone
+    and pushing, free contacts not accelerating into the obstacle, sliding directions
+    at rest accelerating the way they slide."""
+    a, lam_n, lam_t = sys.solve_mode(y, new_n, new_t)
+    force_scale = max(1.0, float(np.max(np.abs(lam_n))))
+    acc_n, acc_t = sys.accelerations(y, new_n, new_t)
+    tol = 1e-9 * max(force_scale, float(np.max(np.abs(a), initial=1.0)))
+    ok = True
+    for i in candidates:
+        if new_n[i] == CONTACT:
+            ok &= lam_n[i] >= -tol
+            for j in sys.cols[i]:
+                if new_t[j] == STICK:
+                    ok &= abs(lam_t[j]) <= sys.mu[i] * lam_n[i] + tol
+                elif abs(v_t[j]) <= _ZERO * scale:
+                    ok &= new_t[j] * acc_t[j] >= -tol  # slides the way it accelerates
+        else:
+            ok &= acc_n[i] >= -tol
+    return bool(ok)
 
 
 def _record(sys, t, y, old_n, old_t, new_n, new_t, events, first):

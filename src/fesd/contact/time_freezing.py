@@ -222,6 +222,33 @@ class SwitchRole:
     direction: int = 0
 
 
+def _options(options: TimeFreezingOptions | None, kwargs: dict) -> TimeFreezingOptions:
+    """``options`` (default ones if None) with the fields in ``kwargs`` replaced."""
+    if options is not None and not isinstance(options, TimeFreezingOptions):
+        raise ValueError(f"options: expected TimeFreezingOptions, got {type(options).__name__}")
+    opts = options or TimeFreezingOptions()
+    if kwargs:
+        known = set(TimeFreezingOptions.__dataclass_fields__)
+        unknown = sorted(set(kwargs) - known)
+        if unknown:
+            raise ValueError(
+                f"{unknown[0]}: not an option of the time-freezing reformulation "
+                f"(expected one of {sorted(known)})"
+            )
+        opts = TimeFreezingOptions(**{**opts.__dict__, **kwargs})
+    return opts
+
+
+def _running_costs(quadrature: ca.SX, model: ContactModel) -> ca.SX:
+    """``quadrature`` as a column of at least one expression in ``q, v, u, p``."""
+    lagrange = as_column(quadrature, "quadrature")
+    if lagrange.numel() == 0:
+        raise ValueError("quadrature: expected at least one running cost, got none")
+    allowed = symbol_ids(ca.vertcat(model.q, model.v, model.u, model.p))
+    check_symbols("quadrature", lagrange, allowed, "q, v, u or p")
+    return lagrange
+
+
 class TimeFreezing:
     """The time-freezing reformulation of a `ContactModel` into a `fesd.FilippovModel`.
 
@@ -262,18 +289,7 @@ class TimeFreezing:
     ) -> None:
         if not isinstance(model, ContactModel):
             raise ValueError(f"model: expected a ContactModel, got {type(model).__name__}")
-        if options is not None and not isinstance(options, TimeFreezingOptions):
-            raise ValueError(f"options: expected TimeFreezingOptions, got {type(options).__name__}")
-        opts = options or TimeFreezingOptions()
-        if kwargs:
-            known = set(TimeFreezingOptions.__dataclass_fields__)
-            unknown = sorted(set(kwargs) - known)
-            if unknown:
-                raise ValueError(
-                    f"{unknown[0]}: not an option of the time-freezing reformulation "
-                    f"(expected one of {sorted(known)})"
-                )
-            opts = TimeFreezingOptions(**{**opts.__dict__, **kwargs})
+        opts = _options(options, kwargs)
         self.contact = model
         self.options = opts
         n_c = model.n_c
@@ -281,15 +297,9 @@ class TimeFreezing:
         t = ca.SX.sym("t")
         parts = [model.q, model.v, s, t]
         self._has_quadrature = quadrature is not None
-        lagrange = None
-        self._n_quadrature = 0
-        if quadrature is not None:
-            lagrange = as_column(quadrature, "quadrature")
-            if lagrange.numel() == 0:
-                raise ValueError("quadrature: expected at least one running cost, got none")
-            self._n_quadrature = int(lagrange.numel())
-            allowed = symbol_ids(ca.vertcat(model.q, model.v, model.u, model.p))
-            check_symbols("quadrature", lagrange, allowed, "q, v, u or p")
+        lagrange = None if quadrature is None else _running_costs(quadrature, model)
+        self._n_quadrature = 0 if lagrange is None else int(lagrange.numel())
+        if lagrange is not None:
             parts.append(ca.SX.sym("ell", self._n_quadrature))
         self._has_tau = check_bool("numerical_time", numerical_time)
         self.tau = ca.SX.sym("tau") if self._has_tau else None
@@ -313,26 +323,7 @@ class TimeFreezing:
         c_list: list[ca.SX] = []
         roles: list[SwitchRole] = []
         alphas: list[ca.SX] = []
-        v_n = model.normal_velocity()
-        v_t = model.tangent_velocity()
-        free_weight = ca.SX(1)
-        aux_sum = ca.SX.zeros(n_x)
-        self._impact_constants: list[tuple[float, float]] = []
-        for i in range(n_c):
-            alpha_c = self._switch(c_list, roles, alphas, model.f_c[i] + s[i], i, "gap")
-            alpha_n = None
-            if not model.elastic[i] or opts.elastic == "switched":
-                alpha_n = self._switch(c_list, roles, alphas, v_n[i], i, "normal")
-            # sum_j sigma_j J_t,j: the friction direction, sigma_j = 2 alpha_t,j - 1
-            # the set-valued sign of the tangential velocity v_t,j (per direction).
-            slip = ca.SX.zeros(model.n_q)
-            if model.friction[i]:
-                for j, col in enumerate(model.tangent_columns(i)):
-                    alpha_t = self._switch(c_list, roles, alphas, v_t[col], i, "tangent", j)
-                    slip = slip + (2 * alpha_t - 1) * model.J_t[:, col]
-            aux = self._aux_field(i, s, v_n[i], slip, alpha_n, n_x)
-            free_weight = free_weight * alpha_c
-            aux_sum = aux_sum + (1 - alpha_c) * aux
+        free_weight, aux_sum = self._contact_fields(c_list, roles, alphas, s, n_x)
         f = free_weight * f_free + aux_sum
         if self.speed is not None:
             f = self.speed * f
@@ -351,6 +342,36 @@ class TimeFreezing:
         )
 
     # -- construction -----------------------------------------------------------
+
+    def _contact_fields(
+        self, c_list: list, roles: list, alphas: list, s: ca.SX, n_x: int
+    ) -> tuple[ca.SX, ca.SX]:
+        """Switching functions of every contact (appended to ``c_list``, ``roles``,
+        ``alphas``); returns the weight of the free field (the product of the
+        gap steps) and the sum of the auxiliary fields, each weighted by its
+        contact's gap step."""
+        model, opts = self.contact, self.options
+        v_n = model.normal_velocity()
+        v_t = model.tangent_velocity()
+        free_weight = ca.SX(1)
+        aux_sum = ca.SX.zeros(n_x)
+        self._impact_constants: list[tuple[float, float]] = []
+        for i in range(model.n_c):
+            alpha_c = self._switch(c_list, roles, alphas, model.f_c[i] + s[i], i, "gap")
+            alpha_n = None
+            if not model.elastic[i] or opts.elastic == "switched":
+                alpha_n = self._switch(c_list, roles, alphas, v_n[i], i, "normal")
+            # sum_j sigma_j J_t,j: the friction direction, sigma_j = 2 alpha_t,j - 1
+            # the set-valued sign of the tangential velocity v_t,j (per direction).
+            slip = ca.SX.zeros(model.n_q)
+            if model.friction[i] and model.J_t is not None:
+                for j, col in enumerate(model.tangent_columns(i)):
+                    alpha_t = self._switch(c_list, roles, alphas, v_t[col], i, "tangent", j)
+                    slip = slip + (2 * alpha_t - 1) * model.J_t[:, col]
+            aux = self._aux_field(i, s, v_n[i], slip, alpha_n, n_x)
+            free_weight = free_weight * alpha_c
+            aux_sum = aux_sum + (1 - alpha_c) * aux
+        return free_weight, aux_sum
 
     @staticmethod
     def _switch(c_list, roles, alphas, expr, contact: int, kind: str, direction: int = 0) -> ca.SX:

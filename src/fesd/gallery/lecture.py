@@ -1083,34 +1083,16 @@ def integration_order(
     """Error at ``T = pi/2`` on the spiral against the step size, FESD and standard,
     with the fitted orders beside the plot."""
     name, title = "integration-order", "Integration order on the spiral: FESD and time stepping"
-    family_colors = {
-        "radau_iia": "Blues",
-        "gauss_legendre": "Greens",
-        "lobatto_iiic": "Purples",
-        "explicit": "Reds",
-    }
     sweeps = {}
     for scheme, n_s in schemes:
         for use_fesd in (True, False):
             sweeps[(scheme, n_s, use_fesd)] = order_sweep(scheme, n_s, use_fesd, steps)
-    from matplotlib import colormaps
-
     fig = _Figure(1, 3, (16.0, 6.4), width_ratios=(1.0, 1.0, 0.9))
     axes = list(fig.axes[0, :2])
     axes[1].sharey(axes[0])
     ax_tab = fig.axes[0, 2]
-
-    per_family: dict[str, list] = {}
-    for scheme, n_s in schemes:
-        fam = "explicit" if n_s is None else scheme
-        per_family.setdefault(fam, []).append((scheme, n_s))
-    style = {}
-    for fam, members in per_family.items():
-        cmap = colormaps[family_colors[fam]]
-        for k, key in enumerate(members):
-            style[key] = cmap(0.45 + 0.55 * k / max(len(members) - 1, 1))
+    style = _order_styles(schemes)
     markers = "osD^v<>ph*"
-    table_rows = []
     for j, use_fesd in enumerate((True, False)):
         ax = axes[j]
         for k, (scheme, n_s) in enumerate(schemes):
@@ -1132,18 +1114,7 @@ def integration_order(
         ax.invert_xaxis()
     axes[0].set_ylabel(r"error $\max_i |x_i(T) - x_i^*(T)|$ at $T = \pi/2$")
     axes[1].legend(fontsize="x-small", loc="lower left", ncol=2)
-    for scheme, n_s in schemes:
-        theory = tableau(scheme, n_s).order if n_s is not None else tableau(scheme).order
-        f = sweeps[(scheme, n_s, True)]["order"]
-        t = sweeps[(scheme, n_s, False)]["order"]
-        table_rows.append(
-            [
-                _scheme_label(scheme, n_s),
-                str(theory),
-                "failed" if math.isnan(f) else f"{f:.2f}",
-                "failed" if math.isnan(t) else f"{t:.2f}",
-            ]
-        )
+    table_rows = _order_table_rows(schemes, sweeps)
     ax_tab.axis("off")
     tab = ax_tab.table(
         cellText=table_rows,
@@ -1172,6 +1143,65 @@ def integration_order(
             wrap=True,
         )
     path = fig.save(_out_dir(out), name, title)
+    lines = _order_lines(schemes, sweeps, steps, table_rows)
+    numbers = {
+        "steps": list(steps),
+        "sweeps": {
+            f"{_scheme_label(s, n)} {'fesd' if fe else 'standard'}": v
+            for (s, n, fe), v in sweeps.items()
+        },
+        "table": table_rows,
+    }
+    return Experiment(name, title, numbers, lines, path)
+
+
+def _order_styles(schemes: Sequence[tuple[str, int | None]]) -> dict:
+    """The colour of every scheme of `integration_order`: a shade of its family's map."""
+    from matplotlib import colormaps
+
+    family_colors = {
+        "radau_iia": "Blues",
+        "gauss_legendre": "Greens",
+        "lobatto_iiic": "Purples",
+        "explicit": "Reds",
+    }
+    per_family: dict[str, list] = {}
+    for scheme, n_s in schemes:
+        fam = "explicit" if n_s is None else scheme
+        per_family.setdefault(fam, []).append((scheme, n_s))
+    style = {}
+    for fam, members in per_family.items():
+        cmap = colormaps[family_colors[fam]]
+        for k, key in enumerate(members):
+            style[key] = cmap(0.45 + 0.55 * k / max(len(members) - 1, 1))
+    return style
+
+
+def _order_table_rows(schemes: Sequence[tuple[str, int | None]], sweeps: dict) -> list[list[str]]:
+    """Per scheme: label, theoretical order, fitted FESD and standard orders."""
+    table_rows = []
+    for scheme, n_s in schemes:
+        theory = tableau(scheme, n_s).order if n_s is not None else tableau(scheme).order
+        f = sweeps[(scheme, n_s, True)]["order"]
+        t = sweeps[(scheme, n_s, False)]["order"]
+        table_rows.append(
+            [
+                _scheme_label(scheme, n_s),
+                str(theory),
+                "failed" if math.isnan(f) else f"{f:.2f}",
+                "failed" if math.isnan(t) else f"{t:.2f}",
+            ]
+        )
+    return table_rows
+
+
+def _order_lines(
+    schemes: Sequence[tuple[str, int | None]],
+    sweeps: dict,
+    steps: Sequence[int],
+    table_rows: list[list[str]],
+) -> list[str]:
+    """The printed table of `integration_order`, with why a scheme is off its order."""
     lines = [
         f"spiral, T = pi/2, 2 elements per step, steps {list(steps)}; error = max |x(T) - x*(T)|;"
         f" orders fitted over errors > {ORDER_FLOOR:.0e}",
@@ -1199,15 +1229,7 @@ def integration_order(
             counts = [m.split(" steps:", 1)[0] for m in failed]
             first = failed[0].split(" (possibly a known limitation", 1)[0]
             lines.append(f"    FESD failed with {', '.join(counts)} steps; first: {first}")
-    numbers = {
-        "steps": list(steps),
-        "sweeps": {
-            f"{_scheme_label(s, n)} {'fesd' if fe else 'standard'}": v
-            for (s, n, fe), v in sweeps.items()
-        },
-        "table": table_rows,
-    }
-    return Experiment(name, title, numbers, lines, path)
+    return lines
 
 
 # -- 8. optimal control benchmark ------------------------------------------------
