@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 import numbers
 from collections.abc import Container
+from typing import SupportsFloat, TypeGuard
 
 import casadi as ca
 import numpy as np
@@ -38,12 +39,12 @@ def check_bool(name: str, value: object) -> bool:
     return value
 
 
-def is_int(value: object) -> bool:
+def is_int(value: object) -> TypeGuard[int | np.integer]:
     """``value`` is an ``int`` or NumPy integer, not a ``bool``."""
     return not isinstance(value, bool) and isinstance(value, numbers.Integral)
 
 
-def is_number(value: object) -> bool:
+def is_number(value: object) -> TypeGuard[SupportsFloat]:
     """``value`` is a real number (NumPy's included), not a ``bool``."""
     return not isinstance(value, bool) and isinstance(value, numbers.Real)
 

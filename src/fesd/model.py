@@ -21,11 +21,12 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import overload
 
 import casadi as ca
 import numpy as np
 
-from fesd._validate import check_symbols, symbol_id, symbol_ids
+from fesd._validate import check_symbols, symbol_id
 from fesd.numeric import NumericFunction
 
 __all__ = ["FilippovModel", "FilippovSubsystem", "FiniteCheck", "StepForm", "as_column"]
@@ -431,16 +432,30 @@ class FilippovModel:
         """
         return ca.vertcat(self.p, self.t) if self.time_dependent else self.p
 
-    def with_time(self, p: np.ndarray | ca.SX, t: float | ca.SX) -> np.ndarray | ca.SX:
+    @overload
+    def with_time(self, p: np.ndarray, t: float) -> np.ndarray: ...
+
+    @overload
+    def with_time(self, p: ca.SX, t: float | ca.SX | None) -> ca.SX: ...
+
+    @overload
+    def with_time(self, p: np.ndarray | ca.SX, t: float | ca.SX | None) -> np.ndarray | ca.SX: ...
+
+    def with_time(self, p: np.ndarray | ca.SX, t: float | ca.SX | None) -> np.ndarray | ca.SX:
         """The `pt` vector of parameter values ``p`` at time ``t``: ``p`` itself for a
-        model without time (``t`` is not used), else ``p`` followed by ``t``.
+        model without time (``t`` is not used, and may be None), else ``p`` followed
+        by ``t``.
 
         ``p``, ``t`` may be numbers (a NumPy vector comes back) or CasADi expressions.
         """
         if not self.time_dependent:
             return p
-        if isinstance(p, ca.SX) or isinstance(t, ca.SX):
+        if t is None:
+            raise ValueError("t: the model depends on time; give the time of the point")
+        if isinstance(p, ca.SX):
             return ca.vertcat(p, t)
+        if isinstance(t, ca.SX):
+            return ca.vertcat(ca.SX(p), t)
         return np.append(np.asarray(p, dtype=float), float(t))
 
     @property

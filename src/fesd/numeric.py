@@ -31,13 +31,7 @@ class NumericFunction:
     ) -> None:
         self._keep_shape = keep_shape
         self._sparse = set(sparse)
-        # MX where the function cannot be evaluated on SX (a linear solve, compiled code).
-        sym = ca.SX if fn.is_a("SXFunction") else ca.MX
-        sx_in = [sym.sym(f"in{i}", fn.sparsity_in(i)) for i in range(fn.n_in())]
-        raw = fn(*sx_in)
-        raw = list(raw) if isinstance(raw, (list, tuple)) else [raw]
-        outs = [o if i in self._sparse else ca.densify(o) for i, o in enumerate(raw)]
-        self._fn = ca.Function(fn.name() + "_dense", sx_in, outs)
+        self._fn = _densified(fn, self._sparse)
         # CCS pattern (row indices, column pointers) of the sparse outputs.
         self._patterns = {}
         if self._sparse:
@@ -52,10 +46,12 @@ class NumericFunction:
         self._inputs = [np.zeros(self._fn.nnz_in(i)) for i in range(self._fn.n_in())]
         self._outputs = [np.zeros(self._fn.nnz_out(i)) for i in range(self._fn.n_out())]
         self._shapes = [self._fn.size_out(i) for i in range(self._fn.n_out())]
+        # CasADi's stubs ask for a size its SWIG wrapper takes from the buffer itself,
+        # and NumPy's stubs do not declare ndarray a Buffer: both typing problems.
         for i, arr in enumerate(self._inputs):
-            self._buffer.set_arg(i, memoryview(arr))
+            self._buffer.set_arg(i, memoryview(arr))  # type: ignore[call-arg, arg-type]
         for i, arr in enumerate(self._outputs):
-            self._buffer.set_res(i, memoryview(arr))
+            self._buffer.set_res(i, memoryview(arr))  # type: ignore[call-arg, arg-type]
         # Per output: None (flat), a shape (dense, reshaped) or "sparse". Calls are
         # made per simulation step: the loop below is kept lean.
         self._kinds = [
@@ -84,3 +80,18 @@ class NumericFunction:
             value = arr.copy() if copy else arr
             out.append(value if kind is None else value.reshape(kind, order="F"))
         return tuple(out)
+
+
+def _densified(fn: ca.Function, sparse: set[int]) -> ca.Function:
+    """``fn`` with every output not in ``sparse`` densified (same inputs, same values).
+
+    On MX where ``fn`` cannot be evaluated on SX (a linear solve, compiled code).
+    """
+    name = fn.name() + "_dense"
+    if fn.is_a("SXFunction"):
+        sx = [ca.SX.sym(f"in{i}", fn.sparsity_in(i)) for i in range(fn.n_in())]
+        sx_out = [o if i in sparse else ca.densify(o) for i, o in enumerate(fn.call(sx))]
+        return ca.Function(name, sx, sx_out)
+    mx = [ca.MX.sym(f"in{i}", fn.sparsity_in(i)) for i in range(fn.n_in())]
+    mx_out = [o if i in sparse else ca.densify(o) for i, o in enumerate(fn.call(mx))]
+    return ca.Function(name, mx, mx_out)

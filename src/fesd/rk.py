@@ -461,7 +461,9 @@ def explicit_euler() -> ButcherTableau:
     ----------
     [HNW1]_, Sec. I.7 and II.1.
     """
-    return ButcherTableau(name="explicit_euler", A=[[0.0]], b=[1.0], c=[0.0], order=1)
+    return ButcherTableau(
+        name="explicit_euler", A=np.zeros((1, 1)), b=np.ones(1), c=np.zeros(1), order=1
+    )
 
 
 @functools.cache
@@ -474,9 +476,9 @@ def heun() -> ButcherTableau:
     """
     return ButcherTableau(
         name="heun",
-        A=[[0.0, 0.0], [1.0, 0.0]],
-        b=[0.5, 0.5],
-        c=[0.0, 1.0],
+        A=np.array([[0.0, 0.0], [1.0, 0.0]]),
+        b=np.array([0.5, 0.5]),
+        c=np.array([0.0, 1.0]),
         order=2,
     )
 
@@ -491,14 +493,16 @@ def rk4() -> ButcherTableau:
     """
     return ButcherTableau(
         name="rk4",
-        A=[
-            [0.0, 0.0, 0.0, 0.0],
-            [0.5, 0.0, 0.0, 0.0],
-            [0.0, 0.5, 0.0, 0.0],
-            [0.0, 0.0, 1.0, 0.0],
-        ],
-        b=[1.0 / 6.0, 1.0 / 3.0, 1.0 / 3.0, 1.0 / 6.0],
-        c=[0.0, 0.5, 0.5, 1.0],
+        A=np.array(
+            [
+                [0.0, 0.0, 0.0, 0.0],
+                [0.5, 0.0, 0.0, 0.0],
+                [0.0, 0.5, 0.0, 0.0],
+                [0.0, 0.0, 1.0, 0.0],
+            ]
+        ),
+        b=np.array([1.0 / 6.0, 1.0 / 3.0, 1.0 / 3.0, 1.0 / 6.0]),
+        c=np.array([0.0, 0.5, 0.5, 1.0]),
         order=4,
     )
 

@@ -44,18 +44,23 @@ class ProblemBuilder:
         self._pairs: list[tuple[ca.SX, ca.SX, str]] = []
         self._costs: list[tuple[ca.SX, str]] = []
 
-    def equal(self, expr: ca.SX, rhs: float | np.ndarray = 0.0, group: str = MAIN) -> None:
+    def equal(
+        self, expr: ca.SX | float, rhs: float | np.ndarray = 0.0, group: str = MAIN
+    ) -> None:
         """Add ``expr == rhs``."""
         self.bound(expr, rhs, rhs, group)
 
     def bound(
         self,
-        expr: ca.SX,
+        expr: ca.SX | float,
         lb: float | np.ndarray,
         ub: float | np.ndarray,
         group: str = MAIN,
     ) -> None:
-        """Add ``lb <= expr <= ub``."""
+        """Add ``lb <= expr <= ub`` (a number is a constant expression: a step
+        size of standard time stepping in a sum, say)."""
+        if not isinstance(expr, ca.SX):
+            expr = ca.SX(expr)
         n = int(expr.numel())
         lb_arr = np.broadcast_to(np.asarray(lb, dtype=float), (n,)).copy()
         ub_arr = np.broadcast_to(np.asarray(ub, dtype=float), (n,)).copy()
@@ -67,8 +72,8 @@ class ProblemBuilder:
             raise ValueError("complementarity: G and H must have the same size")
         self._pairs.append((ca.vec(G), ca.vec(H), group))
 
-    def add_cost(self, term: ca.SX, group: str = MAIN) -> None:
-        self._costs.append((term, group))
+    def add_cost(self, term: ca.SX | float, group: str = MAIN) -> None:
+        self._costs.append((term if isinstance(term, ca.SX) else ca.SX(term), group))
 
     def g(self, groups: Collection[str] = (MAIN, EXACT, BRANCH)) -> ca.SX:
         return stack([r[0] for r in self._rows if r[3] in groups])

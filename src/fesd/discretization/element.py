@@ -10,6 +10,8 @@ algebraic blocks and conditions, this module the Runge–Kutta structure
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+
 import casadi as ca
 
 from fesd.discretization.builder import HOMOTOPY, ProblemBuilder
@@ -135,6 +137,7 @@ def build_element(
     else:
         points = [start.alg] if start is not None else []
         points += [s.alg for s in stages]
+        alg_end: Mapping[str, ca.SX]
         if boundary_point:
             alg_end = add_point_variables(builder, reformulation.point_layout(), f"{label}.end")
             builder.equal(reformulation.point_conditions(x_end, p_end, alg_end))
@@ -148,8 +151,8 @@ def build_element(
         end = BoundaryPoint(
             alg=alg_end,
             side_end=side_end,
-            side_sum=sum(sides),
-            point_sum=sum(reformulation.point_side(a) for a in points),
+            side_sum=sum(sides, ca.SX(0)),
+            point_sum=sum((reformulation.point_side(a) for a in points), ca.SX(0)),
         )
 
     return Element(

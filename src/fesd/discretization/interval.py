@@ -86,7 +86,7 @@ def build_interval(
         start_n = element.end
 
     if fesd:
-        builder.equal(sum(e.h for e in elements) - length)
+        builder.equal(sum((e.h for e in elements), ca.SX(0)) - length)
         cross_complementarity = CROSS_COMPLEMENTARITY[options.cross_comp]
         for element in elements:
             cross_complementarity(builder, reformulation, element)
@@ -153,6 +153,8 @@ def _exit_conditions(
         back = element.start
         if back is None or back.side_end is None:
             continue
+        if back.side_sum is None or back.point_sum is None:
+            raise ValueError(f"element {n}: its start point has no side sums")
         fwd_stage, fwd_point = element_sums(reformulation, element)
         xi = reformulation.exit_indicator(back.side_sum, back.point_sum, fwd_stage, fwd_point)
         if int(xi.numel()) == 0:

@@ -25,15 +25,15 @@ _ETA_SCALE = 0.1
 
 def element_sums(reformulation: Reformulation, element: Element) -> tuple[ca.SX, ca.SX]:
     """Quadrature-weighted stage sum and point sum of the complementarity sides."""
-    stage_sum = sum(reformulation.stage_side(a) for a in element.weighted_points)
-    point_sum = sum(reformulation.point_side(a) for a in element.points)
+    stage_sum = sum((reformulation.stage_side(a) for a in element.weighted_points), ca.SX(0))
+    point_sum = sum((reformulation.point_side(a) for a in element.points), ca.SX(0))
     return stage_sum, point_sum
 
 
 # -- cross complementarity [FESD (28)] and its aggregated forms -------------------------
 
 
-def _sides(reformulation: Reformulation, element: Element) -> tuple[list, list]:
+def _sides(reformulation: Reformulation, element: Element) -> tuple[list[ca.SX], list[ca.SX]]:
     stage_sides = [reformulation.stage_side(a) for a in element.weighted_points]
     point_sides = [reformulation.point_side(a) for a in element.points]
     return stage_sides, point_sides
@@ -48,21 +48,21 @@ def _stage_stage(builder: ProblemBuilder, reformulation: Reformulation, element:
 
 def _stage_fe(builder: ProblemBuilder, reformulation: Reformulation, element: Element) -> None:
     stage_sides, point_sides = _sides(reformulation, element)
-    lam_sum = sum(point_sides)
+    lam_sum = sum(point_sides, ca.SX(0))
     for th in stage_sides:
         builder.complementarity(th, lam_sum)
 
 
 def _fe_stage(builder: ProblemBuilder, reformulation: Reformulation, element: Element) -> None:
     stage_sides, point_sides = _sides(reformulation, element)
-    th_sum = sum(stage_sides)
+    th_sum = sum(stage_sides, ca.SX(0))
     for lam in point_sides:
         builder.complementarity(th_sum, lam)
 
 
 def _fe_fe(builder: ProblemBuilder, reformulation: Reformulation, element: Element) -> None:
     stage_sides, point_sides = _sides(reformulation, element)
-    builder.complementarity(sum(stage_sides), sum(point_sides))
+    builder.complementarity(sum(stage_sides, ca.SX(0)), sum(point_sides, ca.SX(0)))
 
 
 #: Cross-complementarity variant -> what it adds for one element. ``"stage_stage"``
@@ -107,7 +107,7 @@ class StepEquilibrationData:
         self.rho_h = rho_h
         self.rho_h_homotopy = rho_h_homotopy
         # Normalised by hbar so that the weights mean the same for every step size.
-        self.deviation = sum(((e.h - hbar) / hbar) ** 2 for e in elements)
+        self.deviation = sum((((e.h - hbar) / hbar) ** 2 for e in elements), ca.SX(0))
         self.dhs = [(elements[n].h - elements[n - 1].h) / hbar for n in range(1, len(elements))]
 
     def etas(self) -> list[ca.SX]:
@@ -120,7 +120,7 @@ class StepEquilibrationData:
         return out
 
 
-_Pairs = tuple[tuple[ca.SX, ca.SX], ...]
+_Pairs = tuple[tuple[ca.SX, ca.SX | float], ...]
 
 
 def _none(d: StepEquilibrationData) -> _Pairs:
@@ -133,7 +133,7 @@ def _heuristic_mean(d: StepEquilibrationData) -> _Pairs:
 
 
 def _heuristic_diff(d: StepEquilibrationData) -> _Pairs:
-    d.builder.add_cost(d.rho_h * sum(dh**2 for dh in d.dhs))
+    d.builder.add_cost(d.rho_h * sum((dh**2 for dh in d.dhs), ca.SX(0)))
     return ()
 
 

@@ -192,10 +192,11 @@ class Element:
     extra right boundary point otherwise (Gauss–Legendre), or ``None`` for
     standard time stepping where boundary multipliers are not used.
     ``projected_end``: the end point also carries weights and is projected
-    onto sliding surfaces (Gauss–Legendre FESD).
+    onto sliding surfaces (Gauss–Legendre FESD). ``h`` is a number where the
+    step sizes are fixed (standard time stepping).
     """
 
-    h: ca.SX
+    h: ca.SX | float
     x_start: ca.SX
     x_end: ca.SX
     stages: tuple[StagePoint, ...]
@@ -246,7 +247,7 @@ class Interval:
     elements: tuple[Element, ...]
     u: ca.SX
     length: ca.SX | float
-    step_equilibration: tuple[tuple[ca.SX, ca.SX], ...] = ()
+    step_equilibration: tuple[tuple[ca.SX, ca.SX | float], ...] = ()
     exits: tuple[ExitCondition, ...] = ()
 
     @property

@@ -18,6 +18,8 @@ steps where Stewart's reformulation needs ``2^m`` weights.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+
 import casadi as ca
 import numpy as np
 
@@ -214,7 +216,7 @@ class HeavisideReformulation(GroupedSides):
         return {**guess, "alpha": side[0::2]}
 
     def next_stage_guess(
-        self, x: np.ndarray, p: np.ndarray, last: dict[str, np.ndarray]
+        self, x: np.ndarray, p: np.ndarray, last: Mapping[str, np.ndarray]
     ) -> dict[str, np.ndarray]:
         """The last steps carried over; the multipliers follow from the state exactly."""
         return {"alpha": last["alpha"], **self.point_values(x, p)}

@@ -13,6 +13,8 @@ is what lets FESD locate switches through the boundary values of lambda.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+
 import casadi as ca
 import numpy as np
 
@@ -245,7 +247,7 @@ class StewartReformulation(GroupedSides):
         return {**guess, "theta": side}
 
     def next_stage_guess(
-        self, x: np.ndarray, p: np.ndarray, last: dict[str, np.ndarray]
+        self, x: np.ndarray, p: np.ndarray, last: Mapping[str, np.ndarray]
     ) -> dict[str, np.ndarray]:
         """The last weights carried over; the multipliers follow from the state exactly."""
         return {"theta": last["theta"], **self.point_values(x, p)}
