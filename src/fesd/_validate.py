@@ -12,10 +12,13 @@ from __future__ import annotations
 import math
 import numbers
 from collections.abc import Container
-from typing import SupportsFloat, TypeGuard
+from typing import TYPE_CHECKING
 
 import casadi as ca
 import numpy as np
+
+if TYPE_CHECKING:  # typing only: no runtime dependency
+    from typing_extensions import TypeIs
 
 __all__ = [
     "as_vector",
@@ -39,12 +42,12 @@ def check_bool(name: str, value: object) -> bool:
     return value
 
 
-def is_int(value: object) -> TypeGuard[int | np.integer]:
+def is_int(value: object) -> TypeIs[int | np.integer]:
     """``value`` is an ``int`` or NumPy integer, not a ``bool``."""
     return not isinstance(value, bool) and isinstance(value, numbers.Integral)
 
 
-def is_number(value: object) -> TypeGuard[SupportsFloat]:
+def is_number(value: object) -> TypeIs[float | np.integer | np.floating]:
     """``value`` is a real number (NumPy's included), not a ``bool``."""
     return not isinstance(value, bool) and isinstance(value, numbers.Real)
 

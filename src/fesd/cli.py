@@ -25,6 +25,7 @@ import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -70,13 +71,13 @@ class Subcommand:
 # -- fesd simulate ------------------------------------------------------------
 
 #: Defaults per built-in system where they differ from the general ones.
-SIMULATE_DEFAULTS: dict[str, object] = {
+SIMULATE_DEFAULTS: dict[str, Any] = {
     "scheme": "radau_iia",
     "n_stages": 2,
     "n_elements": 2,
     "n_steps": 20,
 }
-SYSTEM_DEFAULTS: dict[str, dict[str, object]] = {
+SYSTEM_DEFAULTS: dict[str, dict[str, Any]] = {
     "spiral": {"n_steps": 30, "n_stages": 3},
 }
 
@@ -322,7 +323,7 @@ def _progress(args: argparse.Namespace, ctrl_c: _CtrlC | None = None):
     return report
 
 
-def _simulate_settings(args: argparse.Namespace) -> dict[str, object]:
+def _simulate_settings(args: argparse.Namespace) -> dict[str, Any]:
     """Effective options: command line over per-system defaults over general defaults."""
     given = {
         key: getattr(args, key)
@@ -350,7 +351,7 @@ def _table(title: str, rows: list[tuple[str, str]]) -> str:
     return "\n".join([title] + [f"  {k:<{_LABEL}}{v}" for k, v in rows])
 
 
-def accuracy(result: SimResult, bench: Benchmark, t_final: float) -> dict[str, object]:
+def accuracy(result: SimResult, bench: Benchmark, t_final: float) -> dict[str, Any]:
     """Errors against the exact solution: final state, grid, switch times.
 
     For each exact switch time in ``[0, t_final]`` the nearest detected one
@@ -425,7 +426,7 @@ def _run_simulate(args: argparse.Namespace) -> int:
             if getattr(args, key) is not None
         },
     )
-    solver_kw: dict[str, object] = {"verbose": min(args.verbose, 2)}
+    solver_kw: dict[str, Any] = {"verbose": min(args.verbose, 2)}
     if args.comp_tol is not None:
         solver_kw["comp_tol"] = args.comp_tol
     solver = HomotopyOptions(**solver_kw)
@@ -444,10 +445,12 @@ def _run_simulate(args: argparse.Namespace) -> int:
                 reformulation=args.reformulation,
             )
     except Interrupted as stop:
-        line = stop.result.message
+        partial = stop.result
+        assert isinstance(partial, SimResult)  # simulate raises it with its result
+        line = partial.message
         if args.save is not None:
             try:
-                stop.result.save(args.save)
+                partial.save(args.save)
                 line += f"; the steps done saved to {args.save}"
             except OSError as err:
                 line += f"; cannot write {args.save}: {err}"
@@ -540,7 +543,7 @@ def _run_simulate(args: argparse.Namespace) -> int:
 # -- fesd ocp -------------------------------------------------------------------
 
 
-def _sliding_mode_statement(cfg: dict[str, object]) -> list[tuple[str, str]]:
+def _sliding_mode_statement(cfg: dict[str, Any]) -> list[tuple[str, str]]:
     return [
         ("minimize", "int_0^4 u'u + v'v dt"),
         ("dynamics", "qdot = -sign(c(q)) + v, vdot = u,  x = (q, v) in R^4, u in R^2"),
@@ -552,7 +555,7 @@ def _sliding_mode_statement(cfg: dict[str, object]) -> list[tuple[str, str]]:
     ]
 
 
-def _stewart_anitescu_statement(cfg: dict[str, object]) -> list[tuple[str, str]]:
+def _stewart_anitescu_statement(cfg: dict[str, Any]) -> list[tuple[str, str]]:
     ex = ocp_examples
     return [
         ("minimize", "int_0^2 x^2 dt + (x(2) - 5/3)^2"),
@@ -564,14 +567,14 @@ def _stewart_anitescu_statement(cfg: dict[str, object]) -> list[tuple[str, str]]
     ]
 
 
-def _sliding_mode_plot_title(cfg: dict[str, object], data: dict, rows: list[dict]) -> str:
+def _sliding_mode_plot_title(cfg: dict[str, Any], data: dict, rows: list[dict]) -> str:
     return (
         f"sliding-mode OCP, {' vs '.join(data['results'])}: {cfg['n_intervals']} intervals "
         f"\u00d7 {cfg['n_elements']} elements, {cfg['scheme']} $n_s$ = {cfg['n_stages']}"
     )
 
 
-def _stewart_anitescu_plot_title(cfg: dict[str, object], data: dict, rows: list[dict]) -> str:
+def _stewart_anitescu_plot_title(cfg: dict[str, Any], data: dict, rows: list[dict]) -> str:
     n_guesses = len({r["guess"] for r in rows})
     # Which of the plotted solutions are the optimum: a solved OCP is only a
     # local solution of its discrete problem, time stepping's are spurious.
@@ -627,13 +630,13 @@ class OcpProblem:
 
     description: str
     title: str
-    defaults: dict[str, object]
+    defaults: dict[str, Any]
     build: Callable[..., object]
     compare: Callable[..., list[dict]]
-    statement: Callable[[dict[str, object]], list[tuple[str, str]]]
+    statement: Callable[[dict[str, Any]], list[tuple[str, str]]]
     tables: Callable[[list[dict]], str]
     plot_data: Callable[[list[dict]], dict]
-    plot_title: Callable[[dict[str, object], dict, list[dict]], str]
+    plot_title: Callable[[dict[str, Any], dict, list[dict]], str]
 
 
 #: Built-in optimal control problems, by name.
@@ -718,7 +721,7 @@ def _add_ocp_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--refine", type=int, help=argparse.SUPPRESS)
 
 
-def _grid(cfg: dict[str, object]) -> str:
+def _grid(cfg: dict[str, Any]) -> str:
     n, ne = cfg["n_intervals"], cfg["n_elements"]
     return (
         f"{n} control interval{'s' if n != 1 else ''} x {ne} element{'s' if ne != 1 else ''}, "
@@ -819,7 +822,7 @@ def _add_mpcc_arguments(parser: argparse.ArgumentParser) -> None:
     )
 
 
-def _finite_or_none(value: float) -> float | None:
+def _finite_or_none(value: float | np.floating) -> float | None:
     value = float(value)
     return value if math.isfinite(value) else None
 

@@ -21,7 +21,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import overload
+from typing import Any, overload
 
 import casadi as ca
 import numpy as np
@@ -39,7 +39,7 @@ _EXPR_CHARS = 60
 MAX_ENUMERATED_STEPS = 12
 
 
-def as_column(expr: ca.SX | float | Sequence[float], name: str) -> ca.SX:
+def as_column(expr: ca.SX | ca.DM | np.ndarray | float | Sequence[Any], name: str) -> ca.SX:
     """Turn a scalar, list or CasADi expression into an ``SX`` column vector."""
     if isinstance(expr, ca.MX):
         raise ValueError(f"{name}: expected a CasADi SX expression, got MX")

@@ -155,7 +155,7 @@ def sliding_exit(t_final: float = 2.0) -> Benchmark:
     )
 
 
-SYSTEMS: dict[str, Callable[[], Benchmark]] = {
+SYSTEMS: dict[str, Callable[..., Benchmark]] = {
     "crossing": crossing,
     "sliding": sliding,
     "sliding_exit": sliding_exit,

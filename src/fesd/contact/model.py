@@ -204,9 +204,9 @@ class ContactModel:
         else:
             self.J_t = None
             if np.any(self.mu > 0):
-                i = int(np.flatnonzero(self.mu > 0)[0])
+                first = int(np.flatnonzero(self.mu > 0)[0])
                 raise ValueError(
-                    f"J_t: contact {i} has friction (mu = {self.mu[i]}), so its tangent "
+                    f"J_t: contact {first} has friction (mu = {self.mu[first]}), so its tangent "
                     f"Jacobian is needed; give J_t of shape ({n_q}, {n_c}) or "
                     f"({n_q}, {2 * n_c}) (the default exists only for a point in the "
                     "plane, n_q = 2)"

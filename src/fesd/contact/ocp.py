@@ -301,7 +301,9 @@ class ContactOcp:
             **self._kwargs,
         )
         x = tf.filippov.x
-        clock, tau = x[tf.clock_index], x[tf.tau_index]
+        tau_index = tf.tau_index
+        assert tau_index is not None  # numerical_time=True above
+        clock, tau = x[tf.clock_index], x[tau_index]
         mine = ca.vertcat(self.t, *([self.T] if self.T.is_symbolic() else []))
         theirs = ca.vertcat(clock, *([ocp.T] if self.T.is_symbolic() else []))
 
@@ -311,7 +313,8 @@ class ContactOcp:
         # The same objective over the reformulated model: an integral over
         # physical time is the final value of its quadrature state, boundary
         # terms see the clock as t.
-        ell = x[tf.quadrature_slice] if integrals else None
+        quadrature_slice = tf.quadrature_slice
+        ell = ca.SX(0, 1) if quadrature_slice is None else x[quadrature_slice]
         terms, j = [], 0
         for term in self._cost.terms:
             if term.kind == "integral":

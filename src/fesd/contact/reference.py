@@ -546,7 +546,7 @@ def _mode_options(sys, candidates: list[int], v_t: np.ndarray, scale: float) -> 
     """Per contact, its possible ``(normal mode, tangent modes)`` in order of preference:
     free only where it is no candidate; else in contact (each tangent direction at
     rest sticking or sliding either way, a moving one sliding on), then free."""
-    options = []
+    options: list[list[tuple[int, tuple[int, ...]]]] = []
     for i in range(sys.n_c):
         if i not in candidates:
             options.append([(FREE, ())])

@@ -44,9 +44,7 @@ class ProblemBuilder:
         self._pairs: list[tuple[ca.SX, ca.SX, str]] = []
         self._costs: list[tuple[ca.SX, str]] = []
 
-    def equal(
-        self, expr: ca.SX | float, rhs: float | np.ndarray = 0.0, group: str = MAIN
-    ) -> None:
+    def equal(self, expr: ca.SX | float, rhs: float | np.ndarray = 0.0, group: str = MAIN) -> None:
         """Add ``expr == rhs``."""
         self.bound(expr, rhs, rhs, group)
 

@@ -66,8 +66,11 @@ class VariableRegistry:
         self._n += size
         return sym
 
-    def index(self, expr: ca.SX) -> np.ndarray:
-        """Positions in ``w`` of the entries of a matrix of decision-variable symbols."""
+    def index(self, expr: ca.SX | float) -> np.ndarray:
+        """Positions in ``w`` of the entries of a matrix of decision-variable symbols
+        (a number, such as a fixed step size, is none)."""
+        if not isinstance(expr, ca.SX):
+            raise ValueError(f"expected decision-variable symbols, got the number {expr!r}")
         out = np.empty(expr.shape, dtype=int)
         for r in range(expr.size1()):
             for c in range(expr.size2()):

@@ -1129,7 +1129,7 @@ def integration_order(
     ax_tab.set_title("fitted orders (slope of log error over log h)")
     notes = []
     for row, key in zip(table_rows, schemes, strict=True):
-        fitted = sweeps[(*key, True)]["order"]
+        fitted = sweeps[(key[0], key[1], True)]["order"]
         if math.isnan(fitted) or abs(fitted - int(row[1])) > 0.5:
             notes.append(f"{row[0]}: {ORDER_SHORT_NOTES.get(key, 'see the printed notes')}")
     if notes:

@@ -33,7 +33,8 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
+from typing import Any
 
 import casadi as ca
 import numpy as np
@@ -122,7 +123,7 @@ STEWART_ANITESCU_DEFAULTS = {
 }
 
 
-def with_defaults(defaults: dict[str, object], options: dict[str, object]) -> dict[str, object]:
+def with_defaults(defaults: Mapping[str, Any], options: Mapping[str, Any]) -> dict[str, Any]:
     """``options`` over ``defaults``; a default ``n_stages`` gives way to the fixed
     stage count of an explicit scheme (which accepts no other)."""
     out = {**defaults, **options}
@@ -186,7 +187,7 @@ def compare_stewart_anitescu(
     """
     report = reporter(progress)
     t_start, total = time.perf_counter(), len(methods) * len(guesses)
-    rows = []
+    rows: list[dict[str, Any]] = []
     for method in methods:
         ocp = stewart_anitescu_ocp(method, **_for_method(method, options))  # built once
         for guess in guesses:

@@ -486,8 +486,8 @@ class StepProblem:
         n_fe, hbar = self.options.n_elements, self.step_length / self.options.n_elements
         lo, hi = (bound * hbar for bound in self.options.step_bounds)
         candidates = []
-        for t_switch, k, options in changes:
-            for new in options:
+        for t_switch, k, group_sets in changes:
+            for new in group_sets:
                 sets = list(active)
                 sets[k] = new
                 after = ref.switch_guess(x, p, sets, active, side_prev, _INACTIVE_FLOOR)
