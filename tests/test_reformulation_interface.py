@@ -48,7 +48,23 @@ def _specs(specs: tuple[VarSpec, ...]) -> tuple[VarSpec, ...]:
     return tuple(replace(s, name=_NAMES[s.name]) for s in specs)
 
 
-class Renamed(Reformulation, SwitchPrediction):
+class _Indicators:
+    """What a wrapper of Stewart's (``_inner``) passes on as it is: the indicators
+    and exits, which see only sums of the sides, never a block."""
+
+    _inner: StewartReformulation
+
+    def switch_indicator(self, *sums):
+        return self._inner.switch_indicator(*sums)
+
+    def exit_indicator(self, *sums):
+        return self._inner.exit_indicator(*sums)
+
+    def pure_exits(self, before, after):
+        return self._inner.pure_exits(before, after)
+
+
+class Renamed(_Indicators, Reformulation, SwitchPrediction):
     """Stewart under other block names, through the abstract interface only."""
 
     name = "renamed"
@@ -105,15 +121,6 @@ class Renamed(Reformulation, SwitchPrediction):
     def next_stage_guess(self, x, p, last):
         return _out(self._inner.next_stage_guess(x, p, _in(last)))
 
-    def switch_indicator(self, *sums):
-        return self._inner.switch_indicator(*sums)
-
-    def exit_indicator(self, *sums):
-        return self._inner.exit_indicator(*sums)
-
-    def pure_exits(self, before, after):
-        return self._inner.pure_exits(before, after)
-
     def active_sets(self, side, threshold):
         return self._inner.active_sets(side, threshold)
 
@@ -121,7 +128,7 @@ class Renamed(Reformulation, SwitchPrediction):
         return self._inner.switch_options(active, side_min, point_min, tol)
 
 
-class Minimal(Reformulation):
+class Minimal(_Indicators, Reformulation):
     """Stewart through the abstract methods of `Reformulation` only."""
 
     name = "minimal"
@@ -153,15 +160,6 @@ class Minimal(Reformulation):
 
     def point_values(self, x, p):
         return self._inner.point_values(x, p)
-
-    def switch_indicator(self, *sums):
-        return self._inner.switch_indicator(*sums)
-
-    def exit_indicator(self, *sums):
-        return self._inner.exit_indicator(*sums)
-
-    def pure_exits(self, before, after):
-        return self._inner.pure_exits(before, after)
 
     def filippov_multipliers(self, x, p, alg):
         return self._inner.filippov_multipliers(x, p, alg)

@@ -5,12 +5,12 @@ from __future__ import annotations
 import math
 import pickle
 
-import casadi as ca
 import numpy as np
 import pytest
 
 import fesd
 from fesd.discretization import DiscretizationOptions
+from fesd.gallery import ocp_examples
 from fesd.rk import ButcherTableau, radau_iia, tableau
 from fesd.systems import crossing, spiral
 
@@ -51,13 +51,9 @@ def test_a_copy_of_a_named_tableau_gives_bit_identical_results() -> None:
 
 
 def test_a_copy_of_a_named_tableau_in_an_ocp_is_bit_identical() -> None:
-    x = ca.SX.sym("x")
-    model = fesd.FilippovModel(x, c=x, fields=[1.0, 3.0])  # xdot = 2 - sign(x)
-
     def solve(**kw):
-        ocp = fesd.Ocp(model, t_final=2.0, n_intervals=1, n_elements=10, **kw)
-        ocp.minimize(ocp.integral(x**2) + ocp.at_tf((x - 5 / 3) ** 2))
-        ocp.subject_to(ocp.bounded(-6, ocp.at_t0(x), 0))
+        # The Stewart-Anitescu OCP (xdot = 2 - sign(x) on [0, 2]).
+        ocp = ocp_examples.stewart_anitescu_ocp(n_elements=10, **kw)
         return ocp.solve(x_guess=[-1.0])
 
     named = solve(scheme="gauss_legendre", n_stages=2)
