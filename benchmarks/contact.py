@@ -43,6 +43,9 @@ import numpy as np
 from fesd.contact import ContactModel, elastic_constants, simulate_contact
 from fesd.gallery import ocp_examples
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from runner_common import best_of  # noqa: E402  (stdlib/numpy/casadi only)
+
 G = 9.81
 HERE = Path(__file__).resolve().parent
 NOSNOC_PYTHON = HERE / ".nosnoc-venv" / "bin" / "python"
@@ -68,12 +71,8 @@ def ball_error(times, speeds, impact_times, t_final, y, v) -> float:
 
 
 def best_cpu(repeats: int, run):
-    best, out = math.inf, None
-    for _ in range(repeats):
-        t0 = time.process_time()
-        out = run()
-        best = min(best, time.process_time() - t0)
-    return best, out
+    """(best CPU seconds, last result) of ``repeats`` calls of ``run``."""
+    return best_of(run, repeats, time.process_time)
 
 
 def case_ball(steps: int, repeats: int) -> dict:

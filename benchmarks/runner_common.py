@@ -14,6 +14,8 @@ its two modes have in common:
 * ``result_preamble`` (``package_versions``, ``effective_settings``): the fields every
   result starts with, what it reports about the environment and the nosnoc options;
 * ``timing_fields``: the timing fields of the result (build once, best of repeats);
+* ``best_of``: the best time of repeated calls (also used by ``contact.py`` and
+  ``simulator_batch.py``);
 * ``theta_jump_times``: switch detection from theta jumps between finite elements.
 
 It uses only the standard library, numpy and casadi (never fesd, and not nosnoc itself, whose
@@ -30,6 +32,7 @@ import math
 import os
 import platform
 import sys
+import time
 import traceback
 from collections.abc import Callable, Iterable, Sequence
 from enum import Enum
@@ -145,6 +148,18 @@ def result_preamble(
         "settings_effective": effective_settings(opts, extra_setting_keys),
         "notes": notes,
     }
+
+
+def best_of(
+    run: Callable[[], Any], repeats: int, clock: Callable[[], float] = time.process_time
+) -> tuple[float, Any]:
+    """(best seconds by ``clock``, last return value) of ``repeats`` calls of ``run``."""
+    best, out = math.inf, None
+    for _ in range(repeats):
+        start = clock()
+        out = run()
+        best = min(best, clock() - start)
+    return best, out
 
 
 def timing_fields(build_time: float, solve_times: Sequence[float]) -> dict[str, Any]:

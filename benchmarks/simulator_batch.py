@@ -36,11 +36,15 @@ import statistics
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
 
 import numpy as np
 
 import fesd
 from fesd.systems import spiral
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from runner_common import best_of  # noqa: E402  (stdlib/numpy/casadi only)
 
 SETTINGS = {"scheme": "radau_iia", "n_stages": 3, "n_elements": 2}
 N_STEPS = 30
@@ -55,12 +59,7 @@ def initial_states(n: int) -> np.ndarray:
 
 def best_wall(fn, repeats: int):
     """(best wall seconds, last return value) of ``repeats`` calls."""
-    best, out = math.inf, None
-    for _ in range(repeats):
-        start = time.perf_counter()
-        out = fn()
-        best = min(best, time.perf_counter() - start)
-    return best, out
+    return best_of(fn, repeats, time.perf_counter)
 
 
 def identical(a: list[fesd.SimResult], b: list[fesd.SimResult]) -> bool:

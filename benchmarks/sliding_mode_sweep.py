@@ -38,7 +38,7 @@ from pathlib import Path
 
 import numpy as np
 
-from fesd import ocp_examples as ex
+from fesd.gallery import ocp_examples as ex
 from fesd.reference import reference_solution
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))

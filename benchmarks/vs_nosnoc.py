@@ -38,7 +38,8 @@ import casadi as ca
 import numpy as np
 
 import fesd
-from fesd import DiscretizationOptions, HomotopyOptions, ocp_examples
+from fesd import DiscretizationOptions, HomotopyOptions
+from fesd.gallery import ocp_examples
 from fesd.gallery.ocp_examples import C_A, C_B, Q_TARGET, T_FINAL, U_MAX, V_MAX, X0
 from fesd.optimal_control import default_solver
 from fesd.systems import Benchmark, system
