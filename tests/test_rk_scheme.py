@@ -46,8 +46,11 @@ def test_a_copy_of_a_named_tableau_gives_bit_identical_results() -> None:
     kw.pop("n_stages")
     mine = fesd.simulate(bench.model, bench.x0, scheme=_copy(radau_iia(3)), **kw)
     assert named.status == mine.status == "solved"
+    # A Simulator takes it the same way (and runs the same steps).
+    again = fesd.Simulator(bench.model, scheme=_copy(radau_iia(3)), **kw).run(bench.x0)
     for name in ("t", "x", "h", "x_stages", "theta", "lam", "mu", "switch_times"):
         np.testing.assert_array_equal(getattr(mine, name), getattr(named, name), err_msg=name)
+        np.testing.assert_array_equal(getattr(again, name), getattr(named, name), err_msg=name)
 
 
 def test_a_copy_of_a_named_tableau_in_an_ocp_is_bit_identical() -> None:
