@@ -32,6 +32,7 @@ __all__ = [
     "is_number",
     "symbol_id",
     "symbol_ids",
+    "symbol_vector",
 ]
 
 
@@ -111,6 +112,35 @@ def check_choice(name: str, value: object, choices) -> None:
         raise ValueError(f"{name}: expected one of {list(choices)}, got {value!r}")
 
 
+def check_symbols(name: str, expr: ca.SX, known: Container[int], what: str) -> None:
+    """``expr`` depends on no symbol outside ``known`` (identities, `symbol_ids`).
+
+    Raises ``ValueError("{name}: depends on [names], which are not {what}")``,
+    the foreign symbols sorted by name.
+    """
+    foreign = sorted(n for k, n in symbol_ids(expr).items() if k not in known)
+    if foreign:
+        raise ValueError(f"{name}: depends on {foreign}, which are not {what}")
+
+
+def symbol_vector(value: object, name: str) -> ca.SX:
+    """``value`` as a column of distinct CasADi symbols (a row is transposed).
+
+    Raises ``ValueError`` naming ``name`` for anything else: not an ``SX``, a
+    matrix, or expressions that are not plain symbols.
+    """
+    if not isinstance(value, ca.SX):
+        raise ValueError(f"{name}: expected a CasADi SX symbol vector, got {type(value).__name__}")
+    if value.size2() != 1:
+        if value.size1() == 1:
+            value = value.T
+        else:
+            raise ValueError(f"{name}: expected a column vector, got shape {value.shape}")
+    if value.numel() > 0 and not value.is_valid_input():
+        raise ValueError(f"{name}: must be purely symbolic (e.g. ca.SX.sym('{name}', n))")
+    return value
+
+
 def as_vector(
     value: object,
     n: int,
@@ -168,14 +198,3 @@ def symbol_id(sym: ca.SX) -> int:
 def symbol_ids(expr: ca.SX) -> dict[int, str]:
     """The symbols ``expr`` depends on: identity -> name (the name for messages)."""
     return {symbol_id(s): str(s) for s in ca.symvar(expr)}
-
-
-def check_symbols(name: str, expr: ca.SX, known: Container[int], what: str) -> None:
-    """``expr`` depends on no symbol outside ``known`` (identities, `symbol_ids`).
-
-    Raises ``ValueError("{name}: depends on [names], which are not {what}")``,
-    the foreign symbols sorted by name.
-    """
-    foreign = sorted(n for k, n in symbol_ids(expr).items() if k not in known)
-    if foreign:
-        raise ValueError(f"{name}: depends on {foreign}, which are not {what}")

@@ -26,7 +26,7 @@ from typing import Any, overload
 import casadi as ca
 import numpy as np
 
-from fesd._validate import check_symbols, symbol_id
+from fesd._validate import check_symbols, symbol_id, symbol_vector
 from fesd.numeric import NumericFunction
 
 __all__ = ["FilippovModel", "FilippovSubsystem", "FiniteCheck", "StepForm", "as_column"]
@@ -234,9 +234,9 @@ class FilippovModel:
         name: str = "model",
     ) -> None:
         self.name = name
-        self.x = _symbolic_vector(x, "x")
-        self.u = _symbolic_vector(u, "u") if u is not None else ca.SX(0, 1)
-        self.p = _symbolic_vector(p, "p") if p is not None else ca.SX(0, 1)
+        self.x = symbol_vector(x, "x")
+        self.u = symbol_vector(u, "u") if u is not None else ca.SX(0, 1)
+        self.p = symbol_vector(p, "p") if p is not None else ca.SX(0, 1)
         inputs = ca.vertcat(self.x, self.u, self.p)
         ids = [symbol_id(inputs[i]) for i in range(inputs.numel())]
         if len(set(ids)) != len(ids):
@@ -286,7 +286,7 @@ class FilippovModel:
         if self._c.numel() == 0:
             raise ValueError("c: at least one switching function is required")
         self._check_dependencies(self._c, "c")
-        alpha = _symbolic_vector(alpha, "alpha")
+        alpha = symbol_vector(alpha, "alpha")
         m = int(self._c.numel())
         if alpha.numel() != m:
             raise ValueError(
@@ -590,19 +590,6 @@ def _short(text: str) -> str:
 
 def _fmt_vector(v: np.ndarray) -> str:
     return "[" + ", ".join(f"{float(e):.6g}" for e in np.ravel(v)) + "]"
-
-
-def _symbolic_vector(v: ca.SX, name: str) -> ca.SX:
-    if not isinstance(v, ca.SX):
-        raise ValueError(f"{name}: expected a CasADi SX symbol vector, got {type(v).__name__}")
-    if v.size2() != 1:
-        if v.size1() == 1:
-            v = v.T
-        else:
-            raise ValueError(f"{name}: expected a column vector, got shape {v.shape}")
-    if v.numel() > 0 and not v.is_valid_input():
-        raise ValueError(f"{name}: must be purely symbolic (e.g. ca.SX.sym('{name}', n))")
-    return v
 
 
 def _sign_matrix(S: Sequence | np.ndarray, name: str) -> np.ndarray:

@@ -34,7 +34,14 @@ from collections.abc import Sequence
 import casadi as ca
 import numpy as np
 
-from fesd._validate import as_vector, check_number, check_symbols, symbol_id, symbol_ids
+from fesd._validate import (
+    as_vector,
+    check_number,
+    check_symbols,
+    symbol_id,
+    symbol_ids,
+    symbol_vector,
+)
 from fesd.model import as_column
 
 __all__ = ["ContactModel"]
@@ -134,8 +141,8 @@ class ContactModel:
     def _init_symbols(self, q, v, u, p) -> int:
         """``q``, ``v``, ``u``, ``p`` checked (distinct symbols, as many ``v`` as ``q``);
         returns ``n_q``."""
-        self.q = _symbols(q, "q")
-        self.v = _symbols(v, "v")
+        self.q = symbol_vector(q, "q")
+        self.v = symbol_vector(v, "v")
         n_q = int(self.q.numel())
         if n_q == 0:
             raise ValueError("q: at least one generalized coordinate is required")
@@ -143,8 +150,8 @@ class ContactModel:
             raise ValueError(
                 f"v: expected {n_q} velocities (one per entry of q), got {self.v.numel()}"
             )
-        self.u = _symbols(u, "u") if u is not None else ca.SX(0, 1)
-        self.p = _symbols(p, "p") if p is not None else ca.SX(0, 1)
+        self.u = symbol_vector(u, "u") if u is not None else ca.SX(0, 1)
+        self.p = symbol_vector(p, "p") if p is not None else ca.SX(0, 1)
         everything = ca.vertcat(self.q, self.v, self.u, self.p)
         ids = [symbol_id(everything[i]) for i in range(everything.numel())]
         if len(set(ids)) != len(ids):
@@ -360,19 +367,6 @@ def _check_spd(mass: np.ndarray, where: str) -> None:
         raise ValueError(
             f"{where}: the mass matrix is not positive definite (smallest eigenvalue {eig[0]:.6g})"
         )
-
-
-def _symbols(value, name: str) -> ca.SX:
-    if not isinstance(value, ca.SX):
-        raise ValueError(f"{name}: expected a CasADi SX symbol vector, got {type(value).__name__}")
-    if value.size2() != 1:
-        if value.size1() == 1:
-            value = value.T
-        else:
-            raise ValueError(f"{name}: expected a column vector, got shape {value.shape}")
-    if value.numel() > 0 and not value.is_valid_input():
-        raise ValueError(f"{name}: must be purely symbolic (e.g. ca.SX.sym('{name}', n))")
-    return value
 
 
 def _per_contact(value, n_c: int, name: str) -> np.ndarray:
