@@ -649,23 +649,37 @@ def push_box_ocp(
     ``model``: `push_box_model` unless given.
     """
     model = push_box_model() if model is None else model
-    q, v, u = model.q, model.v, model.u
+    q, v = model.q, model.v
     T, target = PUSH_BOX["t_final"], PUSH_BOX["target"]
-    ocp = ContactOcp(
-        model,
-        t_final=T,
-        n_intervals=n_intervals,
-        n_elements=2,
-        n_stages=3,
-        method=method,
-        time_freezing=TimeFreezingOptions(aux_acceleration=100.0),
-    )
-    ocp.minimize(ocp.integral(u**2))
+    options = TimeFreezingOptions(aux_acceleration=100.0)
+    ocp = _least_effort(model, T, n_intervals, 2, method, options)
     ocp.subject_to(ocp.at_t0(ca.vertcat(q, v)) == [0, 0, 0, 0])
     ocp.subject_to(ocp.at_tf(q[0]) == target)
     ocp.subject_to(ocp.at_tf(v[0]) == 0.0)
     guess = {"q_guess": lambda t: [target * t / T, 0.0], "u_guess": [3.0]}
     return ocp, guess
+
+
+def _least_effort(
+    model: ContactModel,
+    t_final: float,
+    n_intervals: int,
+    n_elements: int,
+    method: str,
+    options: TimeFreezingOptions,
+) -> ContactOcp:
+    """A `ContactOcp` minimising ``int_0^T u^2 dt``, Radau IIA ``n_s = 3``."""
+    ocp = ContactOcp(
+        model,
+        t_final=t_final,
+        n_intervals=n_intervals,
+        n_elements=n_elements,
+        n_stages=3,
+        method=method,
+        time_freezing=options,
+    )
+    ocp.minimize(ocp.integral(model.u**2))
+    return ocp
 
 
 def ball_thrust_model() -> ContactModel:
@@ -686,18 +700,10 @@ def ball_thrust_ocp(
     uncontrolled motion (free fall and bounces) by the referee.
     """
     model = ball_thrust_model() if model is None else model
-    y, v, u = model.q, model.v, model.u
+    y, v = model.q, model.v
     T, y0 = BALL_THRUST["t_final"], BALL_THRUST["y0"]
-    ocp = ContactOcp(
-        model,
-        t_final=T,
-        n_intervals=6,
-        n_elements=3,
-        n_stages=3,
-        method=method,
-        time_freezing=TimeFreezingOptions(elastic="switched", aux_acceleration=10.0),
-    )
-    ocp.minimize(ocp.integral(u**2))
+    options = TimeFreezingOptions(elastic="switched", aux_acceleration=10.0)
+    ocp = _least_effort(model, T, 6, 3, method, options)
     ocp.subject_to(ocp.at_t0(ca.vertcat(y, v)) == [y0, 0.0])
     ocp.subject_to(ocp.at_tf(ca.vertcat(y, v)) == [BALL_THRUST["y_final"], 0.0])
     free = contact_reference(model, [y0], [0.0], T, u=[0.0])
