@@ -11,9 +11,14 @@ from __future__ import annotations
 
 import math
 import numbers
+from collections.abc import Container
+from typing import TYPE_CHECKING
 
 import casadi as ca
 import numpy as np
+
+if TYPE_CHECKING:  # typing only: no runtime dependency
+    from typing_extensions import TypeIs
 
 __all__ = [
     "as_vector",
@@ -22,10 +27,12 @@ __all__ = [
     "check_int",
     "check_number",
     "check_positive",
+    "check_symbols",
     "is_int",
     "is_number",
     "symbol_id",
     "symbol_ids",
+    "symbol_vector",
 ]
 
 
@@ -36,12 +43,12 @@ def check_bool(name: str, value: object) -> bool:
     return value
 
 
-def is_int(value: object) -> bool:
+def is_int(value: object) -> TypeIs[int | np.integer]:
     """``value`` is an ``int`` or NumPy integer, not a ``bool``."""
     return not isinstance(value, bool) and isinstance(value, numbers.Integral)
 
 
-def is_number(value: object) -> bool:
+def is_number(value: object) -> TypeIs[float | np.integer | np.floating]:
     """``value`` is a real number (NumPy's included), not a ``bool``."""
     return not isinstance(value, bool) and isinstance(value, numbers.Real)
 
@@ -103,6 +110,35 @@ def check_choice(name: str, value: object, choices) -> None:
     """``value`` is one of ``choices`` (any iterable of names, e.g. a registry's keys)."""
     if value not in choices:
         raise ValueError(f"{name}: expected one of {list(choices)}, got {value!r}")
+
+
+def check_symbols(name: str, expr: ca.SX, known: Container[int], what: str) -> None:
+    """``expr`` depends on no symbol outside ``known`` (identities, `symbol_ids`).
+
+    Raises ``ValueError("{name}: depends on [names], which are not {what}")``,
+    the foreign symbols sorted by name.
+    """
+    foreign = sorted(n for k, n in symbol_ids(expr).items() if k not in known)
+    if foreign:
+        raise ValueError(f"{name}: depends on {foreign}, which are not {what}")
+
+
+def symbol_vector(value: object, name: str) -> ca.SX:
+    """``value`` as a column of distinct CasADi symbols (a row is transposed).
+
+    Raises ``ValueError`` naming ``name`` for anything else: not an ``SX``, a
+    matrix, or expressions that are not plain symbols.
+    """
+    if not isinstance(value, ca.SX):
+        raise ValueError(f"{name}: expected a CasADi SX symbol vector, got {type(value).__name__}")
+    if value.size2() != 1:
+        if value.size1() == 1:
+            value = value.T
+        else:
+            raise ValueError(f"{name}: expected a column vector, got shape {value.shape}")
+    if value.numel() > 0 and not value.is_valid_input():
+        raise ValueError(f"{name}: must be purely symbolic (e.g. ca.SX.sym('{name}', n))")
+    return value
 
 
 def as_vector(

@@ -21,11 +21,12 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any, overload
 
 import casadi as ca
 import numpy as np
 
-from fesd._validate import symbol_id, symbol_ids
+from fesd._validate import check_symbols, symbol_id, symbol_vector
 from fesd.numeric import NumericFunction
 
 __all__ = ["FilippovModel", "FilippovSubsystem", "FiniteCheck", "StepForm", "as_column"]
@@ -38,7 +39,7 @@ _EXPR_CHARS = 60
 MAX_ENUMERATED_STEPS = 12
 
 
-def as_column(expr: ca.SX | ca.DM | np.ndarray | float | Sequence[float], name: str) -> ca.SX:
+def as_column(expr: ca.SX | ca.DM | np.ndarray | float | Sequence[Any], name: str) -> ca.SX:
     """Turn a scalar, list or CasADi expression into an ``SX`` column vector."""
     if isinstance(expr, ca.MX):
         raise ValueError(f"{name}: expected a CasADi SX expression, got MX")
@@ -233,9 +234,9 @@ class FilippovModel:
         name: str = "model",
     ) -> None:
         self.name = name
-        self.x = _symbolic_vector(x, "x")
-        self.u = _symbolic_vector(u, "u") if u is not None else ca.SX(0, 1)
-        self.p = _symbolic_vector(p, "p") if p is not None else ca.SX(0, 1)
+        self.x = symbol_vector(x, "x")
+        self.u = symbol_vector(u, "u") if u is not None else ca.SX(0, 1)
+        self.p = symbol_vector(p, "p") if p is not None else ca.SX(0, 1)
         inputs = ca.vertcat(self.x, self.u, self.p)
         ids = [symbol_id(inputs[i]) for i in range(inputs.numel())]
         if len(set(ids)) != len(ids):
@@ -285,7 +286,7 @@ class FilippovModel:
         if self._c.numel() == 0:
             raise ValueError("c: at least one switching function is required")
         self._check_dependencies(self._c, "c")
-        alpha = _symbolic_vector(alpha, "alpha")
+        alpha = symbol_vector(alpha, "alpha")
         m = int(self._c.numel())
         if alpha.numel() != m:
             raise ValueError(
@@ -397,12 +398,10 @@ class FilippovModel:
         return ca.SX(t)
 
     def _check_dependencies(self, expr: ca.SX, name: str) -> None:
-        foreign = sorted(n for h, n in symbol_ids(expr).items() if h not in self._allowed)
-        if foreign:
-            what = "states, controls or parameters"
-            if self.time_dependent:
-                what = "states, controls, parameters or the time t"
-            raise ValueError(f"{name}: depends on {foreign}, which are not {what} of the model")
+        what = "states, controls or parameters"
+        if self.time_dependent:
+            what = "states, controls, parameters or the time t"
+        check_symbols(name, expr, self._allowed, f"{what} of the model")
 
     # -- sizes and accessors --------------------------------------------------
 
@@ -433,16 +432,30 @@ class FilippovModel:
         """
         return ca.vertcat(self.p, self.t) if self.time_dependent else self.p
 
-    def with_time(self, p: np.ndarray | ca.SX, t: float | ca.SX) -> np.ndarray | ca.SX:
+    @overload
+    def with_time(self, p: np.ndarray, t: float) -> np.ndarray: ...
+
+    @overload
+    def with_time(self, p: ca.SX, t: float | ca.SX | None) -> ca.SX: ...
+
+    @overload
+    def with_time(self, p: np.ndarray | ca.SX, t: float | ca.SX | None) -> np.ndarray | ca.SX: ...
+
+    def with_time(self, p: np.ndarray | ca.SX, t: float | ca.SX | None) -> np.ndarray | ca.SX:
         """The `pt` vector of parameter values ``p`` at time ``t``: ``p`` itself for a
-        model without time (``t`` is not used), else ``p`` followed by ``t``.
+        model without time (``t`` is not used, and may be None), else ``p`` followed
+        by ``t``.
 
         ``p``, ``t`` may be numbers (a NumPy vector comes back) or CasADi expressions.
         """
         if not self.time_dependent:
             return p
-        if isinstance(p, ca.SX) or isinstance(t, ca.SX):
+        if t is None:
+            raise ValueError("t: the model depends on time; give the time of the point")
+        if isinstance(p, ca.SX):
             return ca.vertcat(p, t)
+        if isinstance(t, ca.SX):
+            return ca.vertcat(ca.SX(p), t)
         return np.append(np.asarray(p, dtype=float), float(t))
 
     @property
@@ -577,19 +590,6 @@ def _short(text: str) -> str:
 
 def _fmt_vector(v: np.ndarray) -> str:
     return "[" + ", ".join(f"{float(e):.6g}" for e in np.ravel(v)) + "]"
-
-
-def _symbolic_vector(v: ca.SX, name: str) -> ca.SX:
-    if not isinstance(v, ca.SX):
-        raise ValueError(f"{name}: expected a CasADi SX symbol vector, got {type(v).__name__}")
-    if v.size2() != 1:
-        if v.size1() == 1:
-            v = v.T
-        else:
-            raise ValueError(f"{name}: expected a column vector, got shape {v.shape}")
-    if v.numel() > 0 and not v.is_valid_input():
-        raise ValueError(f"{name}: must be purely symbolic (e.g. ca.SX.sym('{name}', n))")
-    return v
 
 
 def _sign_matrix(S: Sequence | np.ndarray, name: str) -> np.ndarray:

@@ -34,7 +34,14 @@ from collections.abc import Sequence
 import casadi as ca
 import numpy as np
 
-from fesd._validate import as_vector, check_number, symbol_id, symbol_ids
+from fesd._validate import (
+    as_vector,
+    check_number,
+    check_symbols,
+    symbol_id,
+    symbol_ids,
+    symbol_vector,
+)
 from fesd.model import as_column
 
 __all__ = ["ContactModel"]
@@ -99,6 +106,9 @@ class ContactModel:
         ball = ContactModel(q, v, f_c=q[1], f_v=[0, -9.81], e=0.8)
     """
 
+    #: Tangent Jacobian; None where there is no friction and no default (n_q != 2).
+    J_t: ca.SX | None
+
     def __init__(
         self,
         q: ca.SX,
@@ -116,8 +126,23 @@ class ContactModel:
         name: str = "contact model",
     ) -> None:
         self.name = name
-        self.q = _symbols(q, "q")
-        self.v = _symbols(v, "v")
+        n_q = self._init_symbols(q, v, u, p)
+        n_c = self._init_gaps(f_c)
+        self._init_coefficients(e, mu, n_c)
+        self.f_v = ca.SX.zeros(n_q) if f_v is None else as_column(f_v, "f_v")
+        if self.f_v.numel() != n_q:
+            raise ValueError(
+                f"f_v: expected {n_q} entries (one per entry of q), got {self.f_v.numel()}"
+            )
+        self._depends("f_v", self.f_v, ("q", "v", "u", "p"))
+        self.M = self._mass_matrix(M, n_q)
+        self._init_jacobians(J_n, J_t, n_q, n_c)
+
+    def _init_symbols(self, q, v, u, p) -> int:
+        """``q``, ``v``, ``u``, ``p`` checked (distinct symbols, as many ``v`` as ``q``);
+        returns ``n_q``."""
+        self.q = symbol_vector(q, "q")
+        self.v = symbol_vector(v, "v")
         n_q = int(self.q.numel())
         if n_q == 0:
             raise ValueError("q: at least one generalized coordinate is required")
@@ -125,8 +150,8 @@ class ContactModel:
             raise ValueError(
                 f"v: expected {n_q} velocities (one per entry of q), got {self.v.numel()}"
             )
-        self.u = _symbols(u, "u") if u is not None else ca.SX(0, 1)
-        self.p = _symbols(p, "p") if p is not None else ca.SX(0, 1)
+        self.u = symbol_vector(u, "u") if u is not None else ca.SX(0, 1)
+        self.p = symbol_vector(p, "p") if p is not None else ca.SX(0, 1)
         everything = ca.vertcat(self.q, self.v, self.u, self.p)
         ids = [symbol_id(everything[i]) for i in range(everything.numel())]
         if len(set(ids)) != len(ids):
@@ -135,7 +160,10 @@ class ContactModel:
             name: {symbol_id(s[i]) for i in range(s.numel())}
             for name, s in (("q", self.q), ("v", self.v), ("u", self.u), ("p", self.p))
         }
+        return n_q
 
+    def _init_gaps(self, f_c) -> int:
+        """The gap functions, each a function of ``q`` (and ``p``); returns ``n_c``."""
         self.f_c = as_column(f_c, "f_c")
         n_c = int(self.f_c.numel())
         if n_c == 0:
@@ -147,7 +175,10 @@ class ContactModel:
                     f"f_c: gap function {i} ({_short(self.f_c[i])}) does not depend on q; "
                     "a gap must change with the configuration"
                 )
+        return n_c
 
+    def _init_coefficients(self, e, mu, n_c: int) -> None:
+        """Restitution ``e`` in [0, 1] and friction ``mu >= 0``, per contact."""
         self.e = _per_contact(e, n_c, "e")
         if np.any((self.e < 0) | (self.e > 1)):
             i = int(np.flatnonzero((self.e < 0) | (self.e > 1))[0])
@@ -159,33 +190,14 @@ class ContactModel:
             i = int(np.flatnonzero(self.mu < 0)[0])
             raise ValueError(f"mu: expected friction coefficients >= 0, got mu[{i}] = {self.mu[i]}")
 
-        self.f_v = ca.SX.zeros(n_q) if f_v is None else as_column(f_v, "f_v")
-        if self.f_v.numel() != n_q:
-            raise ValueError(
-                f"f_v: expected {n_q} entries (one per entry of q), got {self.f_v.numel()}"
-            )
-        self._depends("f_v", self.f_v, ("q", "v", "u", "p"))
-
-        self.M = self._mass_matrix(M, n_q)
-
+    def _init_jacobians(self, J_n, J_t, n_q: int, n_c: int) -> None:
+        """The normal and tangent Jacobians, given or by default (``J_t`` only in the
+        plane, and needed where there is friction)."""
         if J_n is None:
             self.J_n = ca.jacobian(self.f_c, self.q).T
         else:
             self.J_n = self._matrix(J_n, (n_q, n_c), "J_n")
-        if J_t is None:
-            if n_q == 2:
-                self.J_t: ca.SX | None = ca.vertcat(self.J_n[1, :], -self.J_n[0, :])
-            else:
-                self.J_t = None
-                if np.any(self.mu > 0):
-                    i = int(np.flatnonzero(self.mu > 0)[0])
-                    raise ValueError(
-                        f"J_t: contact {i} has friction (mu = {self.mu[i]}), so its tangent "
-                        f"Jacobian is needed; give J_t of shape ({n_q}, {n_c}) or "
-                        f"({n_q}, {2 * n_c}) (the default exists only for a point in the "
-                        "plane, n_q = 2)"
-                    )
-        else:
+        if J_t is not None:
             self.J_t = self._matrix(J_t, (n_q, n_c), "J_t", also=(n_q, 2 * n_c))
             for i in np.flatnonzero(self.mu > 0):
                 block = self.J_t[:, self.tangent_columns(int(i))]
@@ -194,6 +206,18 @@ class ContactModel:
                         f"J_t: contact {int(i)} has friction (mu = {self.mu[i]}) but its "
                         "tangent directions are zero"
                     )
+        elif n_q == 2:
+            self.J_t = ca.vertcat(self.J_n[1, :], -self.J_n[0, :])
+        else:
+            self.J_t = None
+            if np.any(self.mu > 0):
+                first = int(np.flatnonzero(self.mu > 0)[0])
+                raise ValueError(
+                    f"J_t: contact {first} has friction (mu = {self.mu[first]}), so its tangent "
+                    f"Jacobian is needed; give J_t of shape ({n_q}, {n_c}) or "
+                    f"({n_q}, {2 * n_c}) (the default exists only for a point in the "
+                    "plane, n_q = 2)"
+                )
 
     # -- sizes ------------------------------------------------------------------
 
@@ -283,12 +307,8 @@ class ContactModel:
     def _depends(self, name: str, expr: ca.SX, allowed: tuple[str, ...]) -> None:
         ok = set().union(*(self._ids[a] for a in allowed))
         every = set().union(*self._ids.values())
+        check_symbols(name, expr, every, "q, v, u or p of the model")
         deps = symbol_ids(expr)
-        foreign = sorted(n for h, n in deps.items() if h not in every)
-        if foreign:
-            raise ValueError(
-                f"{name}: depends on {foreign}, which are not q, v, u or p of the model"
-            )
         wrong = sorted(n for h, n in deps.items() if h not in ok)
         if wrong:
             raise ValueError(
@@ -347,19 +367,6 @@ def _check_spd(mass: np.ndarray, where: str) -> None:
         raise ValueError(
             f"{where}: the mass matrix is not positive definite (smallest eigenvalue {eig[0]:.6g})"
         )
-
-
-def _symbols(value, name: str) -> ca.SX:
-    if not isinstance(value, ca.SX):
-        raise ValueError(f"{name}: expected a CasADi SX symbol vector, got {type(value).__name__}")
-    if value.size2() != 1:
-        if value.size1() == 1:
-            value = value.T
-        else:
-            raise ValueError(f"{name}: expected a column vector, got shape {value.shape}")
-    if value.numel() > 0 and not value.is_valid_input():
-        raise ValueError(f"{name}: must be purely symbolic (e.g. ca.SX.sym('{name}', n))")
-    return value
 
 
 def _per_contact(value, n_c: int, name: str) -> np.ndarray:

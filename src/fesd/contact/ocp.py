@@ -32,9 +32,9 @@ from dataclasses import dataclass, replace
 import casadi as ca
 import numpy as np
 
-from fesd._validate import as_vector, check_number, symbol_ids
+from fesd._validate import as_vector, check_number, check_symbols, symbol_ids
 from fesd.contact.model import ContactModel
-from fesd.contact.simulate import ContactPhase, Impact, contact_events, phases_of
+from fesd.contact.simulate import ContactPhase, ContactTrajectory, Impact, contact_events
 from fesd.contact.time_freezing import TimeFreezing, TimeFreezingOptions
 from fesd.model import as_column
 from fesd.optimal_control import (
@@ -62,7 +62,7 @@ SPEED_BOUNDS = (1.0, 25.0)
 
 
 @dataclass(frozen=True, eq=False)
-class ContactOcpResult:
+class ContactOcpResult(ContactTrajectory):
     """A `ContactOcp` solution, read in physical time.
 
     Attributes
@@ -119,27 +119,11 @@ class ContactOcpResult:
         return self.v[0]
 
     @property
-    def q_final(self) -> np.ndarray:
-        return self.q[-1]
-
-    @property
-    def v_final(self) -> np.ndarray:
-        return self.v[-1]
-
-    @property
     def grid_error(self) -> float:
         """``max_k |t_k - k T / N|``: how far the control grid is from equidistant
         in physical time."""
         N = len(self.t_controls) - 1
         return float(np.max(np.abs(self.t_controls - np.linspace(0.0, self.T, N + 1))))
-
-    @property
-    def impact_times(self) -> np.ndarray:
-        return np.array([imp.t for imp in self.impacts], dtype=float)
-
-    def phases_of(self, contact: int, kind: str | None = None) -> tuple[ContactPhase, ...]:
-        """The phases of one contact, optionally of one kind."""
-        return phases_of(self.phases, contact, kind)
 
 
 class ContactOcp:
@@ -288,10 +272,8 @@ class ContactOcp:
             if self.T.is_symbolic():
                 allowed.append(self.T)
         known = {k for a in allowed for k in symbol_ids(a)}
-        foreign = sorted(n for k, n in symbol_ids(expr).items() if k not in known)
-        if foreign:
-            where = "q, v, u, p" + (", t or T" if allow_t else " (an integral may not use t)")
-            raise ValueError(f"{name}: depends on {foreign}, which are not {where}")
+        where = "q, v, u, p" + (", t or T" if allow_t else " (an integral may not use t)")
+        check_symbols(name, expr, known, where)
         return ca.vec(expr)
 
     # -- the reformulated problem -----------------------------------------------
@@ -319,7 +301,9 @@ class ContactOcp:
             **self._kwargs,
         )
         x = tf.filippov.x
-        clock, tau = x[tf.clock_index], x[tf.tau_index]
+        tau_index = tf.tau_index
+        assert tau_index is not None  # numerical_time=True above
+        clock, tau = x[tf.clock_index], x[tau_index]
         mine = ca.vertcat(self.t, *([self.T] if self.T.is_symbolic() else []))
         theirs = ca.vertcat(clock, *([ocp.T] if self.T.is_symbolic() else []))
 
@@ -329,7 +313,8 @@ class ContactOcp:
         # The same objective over the reformulated model: an integral over
         # physical time is the final value of its quadrature state, boundary
         # terms see the clock as t.
-        ell = x[tf.quadrature_slice] if integrals else None
+        quadrature_slice = tf.quadrature_slice
+        ell = ca.SX(0, 1) if quadrature_slice is None else x[quadrature_slice]
         terms, j = [], 0
         for term in self._cost.terms:
             if term.kind == "integral":

@@ -66,8 +66,11 @@ class VariableRegistry:
         self._n += size
         return sym
 
-    def index(self, expr: ca.SX) -> np.ndarray:
-        """Positions in ``w`` of the entries of a matrix of decision-variable symbols."""
+    def index(self, expr: ca.SX | float) -> np.ndarray:
+        """Positions in ``w`` of the entries of a matrix of decision-variable symbols
+        (a number, such as a fixed step size, is none)."""
+        if not isinstance(expr, ca.SX):
+            raise ValueError(f"expected decision-variable symbols, got the number {expr!r}")
         out = np.empty(expr.shape, dtype=int)
         for r in range(expr.size1()):
             for c in range(expr.size2()):
@@ -192,10 +195,11 @@ class Element:
     extra right boundary point otherwise (Gauss–Legendre), or ``None`` for
     standard time stepping where boundary multipliers are not used.
     ``projected_end``: the end point also carries weights and is projected
-    onto sliding surfaces (Gauss–Legendre FESD).
+    onto sliding surfaces (Gauss–Legendre FESD). ``h`` is a number where the
+    step sizes are fixed (standard time stepping).
     """
 
-    h: ca.SX
+    h: ca.SX | float
     x_start: ca.SX
     x_end: ca.SX
     stages: tuple[StagePoint, ...]
@@ -246,7 +250,7 @@ class Interval:
     elements: tuple[Element, ...]
     u: ca.SX
     length: ca.SX | float
-    step_equilibration: tuple[tuple[ca.SX, ca.SX], ...] = ()
+    step_equilibration: tuple[tuple[ca.SX, ca.SX | float], ...] = ()
     exits: tuple[ExitCondition, ...] = ()
 
     @property
