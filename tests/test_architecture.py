@@ -54,6 +54,10 @@ LAYERS: tuple[tuple[str, ...], ...] = (
 
 #: Packages whose modules are their front doors (the folder has no re-exports).
 FOLDERS = ("fesd.gallery",)
+#: Modules that are front doors of their own beside their package's: each has its API
+#: page, and stays out of the package's __init__ so that ``import fesd.contact`` loads
+#: neither SciPy nor Matplotlib.
+OWN_DOORS = ("fesd.contact.reference", "fesd.contact.plot")
 
 
 def _modules() -> dict[str, Path]:
@@ -157,7 +161,7 @@ def test_other_packages_are_entered_through_their_init(name: str) -> None:
     here = _package(name)
     past_the_door = []
     for line, target in GRAPH[name]:
-        if target not in MODULES or target in PACKAGES:
+        if target not in MODULES or target in PACKAGES or target in OWN_DOORS:
             continue
         there = _package(target)
         if there in (here, "fesd") or there in FOLDERS or name == "fesd":

@@ -16,7 +16,7 @@ import casadi as ca
 
 from fesd.discretization.builder import HOMOTOPY, ProblemBuilder
 from fesd.discretization.variables import BoundaryPoint, Element, StagePoint
-from fesd.reformulation.base import Reformulation, VarSpec
+from fesd.reformulation import Reformulation, VarSpec
 from fesd.rk import ButcherTableau
 
 __all__ = ["add_point_variables", "build_element", "weighted_sum"]

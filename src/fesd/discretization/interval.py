@@ -21,7 +21,7 @@ from fesd.discretization.modes import (
 )
 from fesd.discretization.options import DiscretizationOptions
 from fesd.discretization.variables import BoundaryPoint, Element, ExitCondition, Interval
-from fesd.reformulation.base import Reformulation
+from fesd.reformulation import Reformulation
 from fesd.rk import ButcherTableau
 
 __all__ = ["build_interval"]

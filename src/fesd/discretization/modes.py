@@ -15,7 +15,7 @@ import casadi as ca
 
 from fesd.discretization.builder import EXACT, HOMOTOPY, ProblemBuilder
 from fesd.discretization.variables import Element
-from fesd.reformulation.base import Reformulation
+from fesd.reformulation import Reformulation
 
 __all__ = ["CROSS_COMPLEMENTARITY", "STEP_EQUILIBRATION", "StepEquilibrationData", "element_sums"]
 
