@@ -525,45 +525,51 @@ def _mode_changes(t: float, old: np.ndarray, new: np.ndarray, first: int) -> lis
 # -- integration ----------------------------------------------------------------------
 
 
-def _event(fun: Callable, direction: float, k: int, leads_to: int | None) -> Callable:
-    """A terminal solve_ivp event of subsystem ``k``.
+@dataclass(frozen=True)
+class _Event:
+    """A terminal solve_ivp event of subsystem ``subsystem``.
 
     ``leads_to`` is the mode it ends in, or None when the normal rates of
-    the fields decide (``c_k`` reached zero).
+    the fields decide (``c_k`` reached zero). solve_ivp reads ``terminal``
+    and ``direction``.
     """
-    fun.terminal = True  # type: ignore[attr-defined]
-    fun.direction = direction  # type: ignore[attr-defined]
-    fun.subsystem = k  # type: ignore[attr-defined]
-    fun.leads_to = leads_to  # type: ignore[attr-defined]
-    return fun
+
+    fun: Callable[..., float]
+    direction: float
+    subsystem: int
+    leads_to: int | None
+    terminal: bool = True
+
+    def __call__(self, t: float, x: np.ndarray) -> float:
+        return self.fun(t, x)
 
 
-def _segment_events(system: _StepField, modes: np.ndarray) -> list[Callable]:
+def _segment_events(system: _StepField, modes: np.ndarray) -> list[_Event]:
     events = []
     for k in range(system.n_c):
         s = int(modes[k])
         if s != 0:
             # s c_k > 0 in mode s; watching only its decrease keeps an event
             # just handled (c_k ~ 0 at the restart, moving away) from firing again.
-            events.append(_event(lambda t, x, k=k, s=s: s * system.pieces(x)[0][k], -1.0, k, None))
+            events.append(_Event(lambda t, x, k=k, s=s: s * system.pieces(x)[0][k], -1.0, k, None))
         else:
             # Likewise alpha_k is only watched leaving [0, 1].
-            events.append(_event(lambda t, x, k=k: system.alpha(x, modes)[k], -1.0, k, -1))
-            events.append(_event(lambda t, x, k=k: system.alpha(x, modes)[k] - 1.0, 1.0, k, 1))
+            events.append(_Event(lambda t, x, k=k: system.alpha(x, modes)[k], -1.0, k, -1))
+            events.append(_Event(lambda t, x, k=k: system.alpha(x, modes)[k] - 1.0, 1.0, k, 1))
     return events
 
 
 def _modes_after_event(
-    system: _StepField, fired: Callable, x: np.ndarray, modes: np.ndarray
+    system: _StepField, fired: _Event, x: np.ndarray, modes: np.ndarray
 ) -> np.ndarray:
-    k = fired.subsystem  # type: ignore[attr-defined]
+    k = fired.subsystem
     new = modes.copy()
-    if fired.leads_to is None:  # type: ignore[attr-defined]
+    if fired.leads_to is None:
         # c_k reached zero. If the fields are tangent or both point away (a
         # non-unique Filippov solution), take the side the trajectory crossed to.
         new[k] = _side_from_rates(*system.normal_rates(k, x, new), tie=-int(modes[k]))
     else:  # alpha_k reached 0 or 1
-        new[k] = fired.leads_to  # type: ignore[attr-defined]
+        new[k] = fired.leads_to
     _release_infeasible(system, x, new)
     return new
 

@@ -60,7 +60,7 @@ class ElementBoundary(NamedTuple):
     after: int
     #: The switchable expression there: ``h_after - h_before`` of step
     #: equilibration, or the leaving side ``theta(t_b^-)`` of an exit condition.
-    expr: ca.SX
+    expr: ca.SX | float
 
 
 @dataclass(frozen=True)
