@@ -313,14 +313,18 @@ def test_branch_nlps_of_the_stewart_anitescu_ocp_are_not_overconstrained(capfd) 
 
 
 def test_finished_is_a_typed_outcome() -> None:
-    # Whether the finisher gave the point is a field, not a message to parse.
+    # Whether the caller's point ended the homotopy is a field, not a message to parse.
     mpcc = corner_mpcc()
     solver = HomotopySolver(mpcc, HomotopyOptions(comp_tol=1e-9))
-    finished = solver.solve(finisher=lambda w, _r: np.array([1.0, 0.0]), finish_below=np.inf)
+    run = solver.iterate()
+    next(iter(run))
+    finished = run.finish(np.array([1.0, 0.0]))
     assert finished.finished and finished.success
     np.testing.assert_array_equal(finished.w, [1.0, 0.0])
-    declined = solver.solve(finisher=lambda w, _r: None, finish_below=np.inf)
-    assert not declined.finished and declined.success
+    declined = solver.iterate()
+    for _ in declined:
+        pass
+    assert not declined.result().finished and declined.result().success
     assert not solver.solve().finished
 
 

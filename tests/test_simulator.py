@@ -327,14 +327,6 @@ def test_homotopy_verbose_prints_one_row_per_nlp(capsys: pytest.CaptureFixture[s
             HomotopyOptions(verbose=bad)
 
 
-def test_homotopy_on_nlp_is_called_per_nlp() -> None:
-    seen: list = []
-    result = HomotopySolver(corner_mpcc(w0=(0.5, 0.2), ub=10.0, name="tiny")).solve(
-        on_nlp=seen.append
-    )
-    assert tuple(seen) == result.nlp_stats
-
-
 # -- command line ----------------------------------------------------------------------
 
 

@@ -15,18 +15,22 @@ from fesd.mpcc.branch import (
     BranchSolution,
     bound_anchors,
     branch_by_trend,
+    branch_ipopt,
     branch_of,
     separable_support,
     side_floors,
 )
 from fesd.mpcc.homotopy import (
     HomotopyOptions,
+    HomotopyRun,
     HomotopySolver,
     HomotopyState,
     MpccResult,
     NlpSolveStats,
     PhaseStats,
+    Relaxation,
 )
+from fesd.mpcc.ipopt_stats import succeeded as ipopt_succeeded
 from fesd.mpcc.problem import Mpcc, example_mpcc, load_nosbench, save_nosbench
 from fesd.mpcc.relaxations import RELAXATIONS, relax
 
@@ -45,19 +49,23 @@ __all__ = [
     "BranchNlp",
     "BranchSolution",
     "HomotopyOptions",
+    "HomotopyRun",
     "HomotopySolver",
     "HomotopyState",
     "InfeasibilityCertificate",
     "Mpcc",
     "MpccResult",
     "NlpSolveStats",
+    "Relaxation",
     "example_mpcc",
+    "ipopt_succeeded",
     "load_nosbench",
     "minimise_violation",
     "relax",
     "save_nosbench",
     "bound_anchors",
     "branch_by_trend",
+    "branch_ipopt",
     "separable_support",
     "side_floors",
 ]

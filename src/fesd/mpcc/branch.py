@@ -24,18 +24,22 @@ from fesd.mpcc.deadline import Deadline
 from fesd.mpcc.equalities import EqualityRank, excess
 from fesd.mpcc.guard import guarded_nlpsol
 from fesd.mpcc.problem import Mpcc
-from fesd.mpcc.sides import _separable, bound_anchors, separable_support, side_floors
+from fesd.mpcc.sides import bound_anchors, separable_support, side_floors, side_structure
 from fesd.numeric import NumericFunction
 
 if TYPE_CHECKING:
     import scipy.sparse as sp
+
+    from fesd.mpcc.homotopy import HomotopyOptions
 
 __all__ = [
     "BranchDerivative",
     "BranchNewton",
     "BranchNlp",
     "BranchSolution",
+    "NEAR_START",
     "branch_by_trend",
+    "branch_ipopt",
     "branch_of",
     "bound_anchors",
     "separable_support",
@@ -52,6 +56,34 @@ _DROPPED_TOL = 1e-8
 # OpenBLAS starts threads, whose start-up dominates (and on a loaded machine
 # explodes, measured 0.2 ms -> 185 ms for n = 150) for small matrices.
 _DENSE_MAX = 96
+
+
+#: IPOPT tolerance of a branch NLP at most: its solution is the one returned.
+_BRANCH_TOL = 1e-10
+
+#: IPOPT options of an NLP started next to its solution (a relaxed solution, an
+#: LPEC step): IPOPT's defaults (barrier 0.1, bound push 1e-2) would first move
+#: it back to the centre; on degenerate branches it then stalls there with a
+#: violation above the tolerance, where from the near start it stays feasible.
+NEAR_START = {
+    "mu_init": 1e-6,
+    "bound_push": 1e-8,
+    "bound_frac": 1e-8,
+    "slack_bound_push": 1e-8,
+    "slack_bound_frac": 1e-8,
+}
+
+
+def branch_ipopt(options: HomotopyOptions, *, near_start: bool = False) -> dict[str, object]:
+    """IPOPT options of a `BranchNlp` solved after a homotopy with ``options``: its
+    iteration and time limits, its NLP tolerance but at most 1e-10 (the branch's
+    solution is the one returned), and `NEAR_START` if ``near_start``."""
+    ipopt: dict[str, object] = {
+        "tol": min(options.nlp_tol, _BRANCH_TOL),
+        "max_iter": options.max_iter,
+        "max_cpu_time": options.max_cpu_time,
+    }
+    return {**ipopt, **NEAR_START} if near_start else ipopt
 
 
 @dataclass(frozen=True)
@@ -147,8 +179,8 @@ class BranchNlp:
         switchable: ca.SX | None = None,
     ) -> None:
         self.mpcc = mpcc
-        self._support_G, self._anchor_G = _separable(mpcc, mpcc.G)
-        self._support_H, self._anchor_H = _separable(mpcc, mpcc.H)
+        self._support_G, self._anchor_G = side_structure(mpcc, mpcc.G)
+        self._support_H, self._anchor_H = side_structure(mpcc, mpcc.H)
         # Slacks: non-separable G entries, non-separable H entries, then switchable.
         self._G_rows = [i for i, s in enumerate(self._support_G) if s is None]
         self._H_rows = [i for i, s in enumerate(self._support_H) if s is None]
@@ -381,7 +413,7 @@ class BranchNewton:
         self._ineq = ineq
         # Per pair and side: the variables a zero side forces to zero (None if
         # the side is not a nonnegative combination of variables).
-        self._zero_support = (_separable(mpcc, mpcc.G), _separable(mpcc, mpcc.H))
+        self._zero_support = (side_structure(mpcc, mpcc.G), side_structure(mpcc, mpcc.H))
         mask = ca.SX.sym("mask", mpcc.n_comp)
         g_eq = mpcc.g[eq.tolist()] if eq.size else ca.SX(0, 1)
         r = ca.vertcat(g_eq, self._zero_rows(mask))

@@ -11,9 +11,9 @@ from __future__ import annotations
 import math
 import sys
 import time
-from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
+from collections.abc import Iterator, Mapping
+from dataclasses import dataclass, field, replace
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -31,14 +31,16 @@ if TYPE_CHECKING:  # SciPy, which the infeasibility search needs, loads on first
 
 __all__ = [
     "HomotopyOptions",
+    "HomotopyRun",
     "HomotopySolver",
     "HomotopyState",
     "MpccResult",
     "NlpSolveStats",
     "PhaseStats",
+    "Relaxation",
+    "homotopy_phase",
 ]
 
-_IPOPT_SUCCESS = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 #: IPOPT's status for a NaN or Inf it found itself (in a derivative, or at the start).
 _INVALID = "Invalid_Number_Detected"
 
@@ -183,8 +185,8 @@ class MpccResult(Outcome):
     ``comp_residual`` (``max_i min(|G_i|, |H_i|)``) are measured at ``w``;
     ``stationarity`` is ``"S"``, ``"B"``, ``"M"``, ``"C"``, ``"W"`` or
     ``"unknown"``, ``n_biactive`` the number of pairs with both sides zero,
-    ``phases`` the work per phase. ``finished``: the homotopy's finisher
-    (a branch solve) gave ``w``. ``last_solved``: the homotopy's last solved
+    ``phases`` the work per phase. ``finished``: the homotopy's caller
+    gave ``w`` (a branch solve, `HomotopyRun.finish`). ``last_solved``: the homotopy's last solved
     NLP (``None`` if none was solved, or not from a homotopy). ``nonfinite``:
     the ``w`` at which an NLP function was first not finite, which ended
     the homotopy at once (``None`` if none was).
@@ -218,7 +220,8 @@ class MpccResult(Outcome):
 
 
 class HomotopySolver:
-    """Solves one `Mpcc` by a relaxation homotopy; build once, call `solve` many times."""
+    """Solves one `Mpcc` by a relaxation homotopy; build once, call `solve` (or
+    `iterate`, one NLP at a time) many times."""
 
     def __init__(self, mpcc: Mpcc, options: HomotopyOptions | None = None) -> None:
         self.mpcc = mpcc
@@ -270,7 +273,7 @@ class HomotopySolver:
         self._warm = guarded_nlpsol("homotopy_warm", problem, {**casadi_opts, "ipopt": warm})
         self._n_g = int(nlp.g.numel())
 
-    def solve(
+    def iterate(
         self,
         w0: np.ndarray | None = None,
         p: np.ndarray | None = None,
@@ -283,14 +286,16 @@ class HomotopySolver:
         resume: HomotopyState | None = None,
         kappa: float | None = None,
         max_retries: int | None = None,
-        finisher: Callable[[np.ndarray, float], np.ndarray | None] | None = None,
-        finish_below: float = 0.0,
         time_limit: float | None = None,
         run_limit: float | None = None,
-        on_nlp: Callable[[NlpSolveStats], object] | None = None,
-        on_solved: Callable[[np.ndarray, float], object] | None = None,
-    ) -> MpccResult:
-        """Run the homotopy from ``w0`` (default: the MPCC's ``w0``).
+    ) -> HomotopyRun:
+        """The homotopy from ``w0`` (default: the MPCC's ``w0``), one NLP at a time.
+
+        Iterating the returned `HomotopyRun` solves the NLPs and yields each
+        one's `Relaxation` (failed ones too, ``solved`` False); it ends where
+        the homotopy ends (`solve`). A caller may stop earlier (its own rule:
+        a branch solve that finished the homotopy, say) and ask the run for
+        its `HomotopyRun.result` or `HomotopyRun.finish` with a point of its own.
 
         ``lam_x0, lam_g0`` warm-start the first NLP's multipliers (then the
         warm-start solver is used from the first NLP on); ``lbw, ubw``
@@ -304,187 +309,52 @@ class HomotopySolver:
         its ``sigma`` times ``kappa`` (default the options' ``kappa``, which
         also reduces ``sigma`` from then on); ``w0, lam_x0, lam_g0,
         sigma_0`` are then ignored. ``max_retries`` overrides the options'.
-        ``finisher(w, residual)``, called after every NLP whose residual is
-        below ``finish_below``, may return an exactly complementary point
-        (e.g. from a branch solve) that ends the homotopy early.
-        ``on_nlp(stats)`` is called after every NLP (progress reports),
-        ``on_solved(w, sigma)`` after every solved one with its point.
         """
-        opts = self.options
-        mpcc = self.mpcc
-        w = np.array(mpcc.w0 if w0 is None else w0, dtype=float)
-        p_val = np.array(mpcc.p0 if p is None else p, dtype=float)
-        lb_extra, ub_extra, extra = self._extra
-        lbx = np.concatenate([mpcc.lbw if lbw is None else lbw, lb_extra])
-        ubx = np.concatenate([mpcc.ubw if ubw is None else ubw, ub_extra])
-        n_x = mpcc.n_w + extra.size
-        lam_x = np.zeros(n_x) if lam_x0 is None else np.array(lam_x0, dtype=float)
-        lam_g = np.zeros(self._n_g) if lam_g0 is None else np.array(lam_g0, dtype=float)
-        warm = lam_x0 is not None and lam_g0 is not None
-        sigma = opts.sigma_0 if sigma_0 is None else float(sigma_0)
-        residual = math.inf
-        kappa = opts.kappa if kappa is None else check_fraction("kappa", kappa)
-        last_ok_sigma, last_solved = None, resume
-        if resume is not None:
-            # As after a solved NLP of this run: warm, and a failure retries from it.
-            w, extra = np.array(resume.w, dtype=float), np.array(resume.extra, dtype=float)
-            lam_x = np.array(resume.lam_x, dtype=float)
-            lam_g = np.array(resume.lam_g, dtype=float)
-            warm, last_ok_sigma = True, resume.sigma
-            sigma = resume.sigma * kappa
-            residual = mpcc.complementarity_residual(w, p_val)
+        return HomotopyRun(
+            self,
+            w0,
+            p,
+            lam_x0=lam_x0,
+            lam_g0=lam_g0,
+            lbw=lbw,
+            ubw=ubw,
+            sigma_0=sigma_0,
+            resume=resume,
+            kappa=kappa,
+            max_retries=max_retries,
+            time_limit=time_limit,
+            run_limit=run_limit,
+        )
 
-        t_start = time.perf_counter()
-        stats: list[NlpSolveStats] = []
-        status, message = Status.NOT_CONVERGED, ""
-        finished_by_finisher = False
-        nonfinite = None
-        retries = 0
-        # The NLP whose failure the retries try to get past: (sigma, IPOPT status),
-        # and the sigmas retried since (the message reports where it failed, not
-        # where the retries ended).
-        failed_at: tuple[float, str] | None = None
-        retried: list[float] = []
-        max_retries = opts.max_retries if max_retries is None else max_retries
-        check_int("max_retries", max_retries, 0)
-        if opts.verbose:
-            self._print_header()
-        limit = opts.time_limit if time_limit is None else min(opts.time_limit, time_limit)
-        self._deadline.until(t_start + limit)
-        # What the user set, not the remainder of it that this solve had.
-        named = limit if run_limit is None else run_limit
-        overdetermined = self._overdetermined(lbx, ubx)
-        if overdetermined:
-            status, message = Status.FAILED, overdetermined
-        for _ in range(0 if overdetermined else opts.max_homotopy_iter):
-            remaining = limit - (time.perf_counter() - t_start)
-            if remaining <= 0:
-                status, message = Status.TIME_LIMIT, f"time limit of {named:.3g} s reached"
-                break
-            solver = self._warm if warm else self._cold
-            self._deadline.stop_on(solver.record)
-            sol = solver(
-                x0=np.concatenate([w, extra]),
-                p=np.concatenate([p_val, [sigma]]),
-                lbx=lbx,
-                ubx=ubx,
-                lbg=self._lbg,
-                ubg=self._ubg,
-                lam_x0=lam_x,
-                lam_g0=lam_g,
-            )
-            st = solver.stats()
-            ipopt_status = str(st.get("return_status", "unknown"))
-            ok = ipopt_status in _IPOPT_SUCCESS
-            x_new = np.asarray(sol["x"], dtype=float).ravel()
-            w_new = x_new[: mpcc.n_w]
-            res_new = mpcc.complementarity_residual(w_new, p_val)
-            stats.append(
-                NlpSolveStats(
-                    sigma=sigma,
-                    comp_residual=res_new,
-                    iterations=ipopt_stats.iterations(st),
-                    cpu_time=float(st.get("t_wall_total", math.nan)),
-                    status=ipopt_status,
-                    success=ok,
-                    function_time=ipopt_stats.function_time(st),
-                )
-            )
-            if opts.verbose:
-                self._print_row(len(stats), stats[-1])
-            if on_nlp is not None:
-                on_nlp(stats[-1])
-            if not ok and (solver.nonfinite is not None or ipopt_status == _INVALID):
-                # The functions are undefined where the iterates go: a retry (another
-                # sigma, another start) evaluates them there again.
-                point = solver.nonfinite if solver.nonfinite is not None else x_new
-                nonfinite = np.array(point[: mpcc.n_w], dtype=float)
-                status = Status.FAILED
-                message = f"an NLP function was not finite (NaN or Inf) at sigma = {sigma:.3g}"
-                if last_ok_sigma is None:
-                    w, residual = w_new, res_new
-                break
-            if not ok:
-                timed_out = "CpuTime" in ipopt_status or ipopt_status == STOPPED
-                status = Status.TIME_LIMIT if timed_out else Status.FAILED
-                if ipopt_status == STOPPED:
-                    message = (
-                        f"time limit of {named:.3g} s reached in the NLP at sigma = {sigma:.3g}"
-                    )
-                else:
-                    if failed_at is None:
-                        failed_at = (sigma, ipopt_status)
-                    else:
-                        retried.append(sigma)
-                    message = _failure_message(failed_at, retried, ipopt_status, last_ok_sigma)
-                if status is Status.FAILED and last_ok_sigma is not None and retries < max_retries:
-                    # Too long a step in sigma: go back and take a shorter one,
-                    # from the last solution but with fresh multipliers.
-                    retries += 1
-                    kappa = math.sqrt(kappa)
-                    sigma = last_ok_sigma * kappa
-                    lam_x, lam_g, warm = np.zeros_like(lam_x), np.zeros_like(lam_g), False
-                    continue
-                if status is Status.FAILED and last_ok_sigma is None and retries < max_retries:
-                    # The first NLP failed (IPOPT ran out of iterations or found
-                    # the relaxation locally infeasible from w0): relax more. The
-                    # start w is still w0; the multipliers start afresh.
-                    retries += 1
-                    sigma /= kappa
-                    lam_x, lam_g, warm = np.zeros_like(lam_x), np.zeros_like(lam_g), False
-                    continue
-                if last_ok_sigma is None:
-                    w, residual = w_new, res_new
-                break
-            w, residual = w_new, res_new
-            extra = x_new[mpcc.n_w :]
-            last_ok_sigma = sigma
-            failed_at, retried = None, []
-            lam_x_new = np.asarray(sol["lam_x"], dtype=float).ravel()
-            lam_g_new = np.asarray(sol["lam_g"], dtype=float).ravel()
-            last_solved = HomotopyState(w.copy(), extra.copy(), lam_x_new, lam_g_new, sigma)
-            if on_solved is not None:
-                on_solved(w.copy(), sigma)
-            if opts.warm_start_duals:
-                lam_x, lam_g, warm = lam_x_new, lam_g_new, True
-            if residual <= opts.comp_tol:
-                status = Status.SOLVED
-                message = f"complementarity residual {residual:.2e} <= {opts.comp_tol:.1e}"
-                break
-            if finisher is not None and residual <= finish_below:
-                finished = finisher(w, residual)
-                if finished is not None:
-                    w = np.asarray(finished, dtype=float)
-                    residual = mpcc.complementarity_residual(w, p_val)
-                    status, message = Status.SOLVED, "finished by a branch solve"
-                    finished_by_finisher = True
-                    break
-            sigma *= kappa
-        else:
-            if not overdetermined:
-                # Earlier NLPs may have failed and been retried: the count ended it.
-                status = Status.NOT_CONVERGED
-                message = (
-                    f"{opts.max_homotopy_iter} NLPs solved, complementarity residual "
-                    f"{residual:.2e} > {opts.comp_tol:.1e}"
-                )
-        if opts.verbose:
-            print(f"  -> {status}: {message}", file=sys.stderr, flush=True)
-        return MpccResult(
-            w=w,
-            # The MPCC's objective: the relaxed NLP's adds the penalty of the
-            # l1 and elastic relaxations.
-            f=mpcc.objective_value(w, p_val),
-            comp_residual=residual,
-            status=status,
-            message=message,
-            lam_x=lam_x,
-            lam_g=lam_g,
-            nlp_stats=tuple(stats),
-            cpu_time=time.perf_counter() - t_start,
-            finished=finished_by_finisher,
-            last_solved=last_solved,
-            nonfinite=nonfinite,
+    def solve(
+        self,
+        w0: np.ndarray | None = None,
+        p: np.ndarray | None = None,
+        **kwargs: Any,
+    ) -> MpccResult:
+        """Run the homotopy to its end: `iterate` (the same arguments) to the last NLP."""
+        run = self.iterate(w0, p, **kwargs)
+        for _ in run:
+            pass
+        return run.result()
+
+    def _solve_nlp(self, warm: bool, deadline: float, **args: np.ndarray) -> _NlpOutcome:
+        """One NLP from ``args`` (x0, p, bounds, multipliers), stopped at ``deadline``."""
+        solver = self._warm if warm else self._cold
+        # Set before every NLP: runs of this solver may interleave.
+        self._deadline.until(deadline)
+        self._deadline.stop_on(solver.record)
+        sol = solver(lbg=self._lbg, ubg=self._ubg, **args)
+        st = solver.stats()
+        return _NlpOutcome(
+            x=np.asarray(sol["x"], dtype=float).ravel(),
+            lam_x=np.asarray(sol["lam_x"], dtype=float).ravel(),
+            lam_g=np.asarray(sol["lam_g"], dtype=float).ravel(),
+            status=str(st.get("return_status", "unknown")),
+            iterations=ipopt_stats.iterations(st),
+            wall_time=float(st.get("t_wall_total", math.nan)),
+            function_time=ipopt_stats.function_time(st),
+            nonfinite=solver.nonfinite,
         )
 
     def _overdetermined(self, lbx: np.ndarray, ubx: np.ndarray) -> str:
@@ -526,6 +396,305 @@ class HomotopySolver:
             file=sys.stderr,
             flush=True,
         )
+
+
+
+@dataclass(frozen=True)
+class _NlpOutcome:
+    """What one IPOPT solve of the relaxed NLP returned."""
+
+    x: np.ndarray
+    lam_x: np.ndarray
+    lam_g: np.ndarray
+    status: str
+    iterations: int
+    wall_time: float
+    function_time: float
+    nonfinite: np.ndarray | None
+
+
+@dataclass(frozen=True)
+class Relaxation:
+    """One NLP of a homotopy, as `HomotopyRun` yields it.
+
+    ``w`` is its solution (its last iterate if it failed), ``comp_residual``
+    ``max_i min(|G_i|, |H_i|)`` there, ``stats`` its `NlpSolveStats` (IPOPT's
+    status, iterations, time). ``solved``: IPOPT converged; ``converged``:
+    also ``comp_residual <= comp_tol``, the homotopy ends with it. ``state``
+    continues the homotopy from it (`HomotopySolver.iterate` ``resume``;
+    ``None`` if it failed).
+    """
+
+    sigma: float
+    w: np.ndarray
+    comp_residual: float
+    stats: NlpSolveStats
+    solved: bool
+    converged: bool = False
+    state: HomotopyState | None = None
+
+    @property
+    def status(self) -> str:
+        """IPOPT's return status."""
+        return self.stats.status
+
+
+class HomotopyRun:
+    """One run of a `HomotopySolver` (`HomotopySolver.iterate`): iterate it for the NLPs.
+
+    All the run's state lives here, none on the solver, so runs of one solver
+    may follow or interleave each other.
+    """
+
+    def __init__(
+        self,
+        solver: HomotopySolver,
+        w0: np.ndarray | None,
+        p: np.ndarray | None,
+        *,
+        lam_x0: np.ndarray | None,
+        lam_g0: np.ndarray | None,
+        lbw: np.ndarray | None,
+        ubw: np.ndarray | None,
+        sigma_0: float | None,
+        resume: HomotopyState | None,
+        kappa: float | None,
+        max_retries: int | None,
+        time_limit: float | None,
+        run_limit: float | None,
+    ) -> None:
+        self._solver = solver
+        opts = self._options = solver.options
+        mpcc = self._mpcc = solver.mpcc
+        self._w = np.array(mpcc.w0 if w0 is None else w0, dtype=float)
+        self._p = np.array(mpcc.p0 if p is None else p, dtype=float)
+        lb_extra, ub_extra, extra = solver._extra
+        self._extra = extra
+        self._lbx = np.concatenate([mpcc.lbw if lbw is None else lbw, lb_extra])
+        self._ubx = np.concatenate([mpcc.ubw if ubw is None else ubw, ub_extra])
+        n_x = mpcc.n_w + extra.size
+        self._lam_x = np.zeros(n_x) if lam_x0 is None else np.array(lam_x0, dtype=float)
+        self._lam_g = np.zeros(solver._n_g) if lam_g0 is None else np.array(lam_g0, dtype=float)
+        self._warm = lam_x0 is not None and lam_g0 is not None
+        self._sigma = opts.sigma_0 if sigma_0 is None else float(sigma_0)
+        self._residual = math.inf
+        self._kappa = opts.kappa if kappa is None else check_fraction("kappa", kappa)
+        self._last_ok_sigma: float | None = None
+        self._last_solved = resume
+        if resume is not None:
+            # As after a solved NLP of this run: warm, and a failure retries from it.
+            self._w = np.array(resume.w, dtype=float)
+            self._extra = np.array(resume.extra, dtype=float)
+            self._lam_x = np.array(resume.lam_x, dtype=float)
+            self._lam_g = np.array(resume.lam_g, dtype=float)
+            self._warm, self._last_ok_sigma = True, resume.sigma
+            self._sigma = resume.sigma * self._kappa
+            self._residual = mpcc.complementarity_residual(self._w, self._p)
+        self._t_start = time.perf_counter()
+        self._stats: list[NlpSolveStats] = []
+        #: ``None`` while the homotopy goes on (or a caller stopped it).
+        self._status: Status | None = None
+        self._message = ""
+        self._nonfinite: np.ndarray | None = None
+        self._retries = 0
+        # The NLP whose failure the retries try to get past: (sigma, IPOPT status),
+        # and the sigmas retried since (the message reports where it failed, not
+        # where the retries ended).
+        self._failed_at: tuple[float, str] | None = None
+        self._retried: list[float] = []
+        self._max_retries = opts.max_retries if max_retries is None else max_retries
+        check_int("max_retries", self._max_retries, 0)
+        if opts.verbose:
+            solver._print_header()
+        self._limit = opts.time_limit if time_limit is None else min(opts.time_limit, time_limit)
+        # What the user set, not the remainder of it that this solve had.
+        self._named = self._limit if run_limit is None else run_limit
+        self._reported = False
+
+    @property
+    def nlp_stats(self) -> tuple[NlpSolveStats, ...]:
+        """The NLPs solved so far."""
+        return tuple(self._stats)
+
+    def __iter__(self) -> Iterator[Relaxation]:
+        opts = self._options
+        overdetermined = self._solver._overdetermined(self._lbx, self._ubx)
+        if overdetermined:
+            self._status, self._message = Status.FAILED, overdetermined
+            return
+        for _ in range(opts.max_homotopy_iter):
+            if self._limit - (time.perf_counter() - self._t_start) <= 0:
+                self._status = Status.TIME_LIMIT
+                self._message = f"time limit of {self._named:.3g} s reached"
+                return
+            step, outcome = self._next_nlp()
+            if step.solved:
+                yield self._accepted(step, outcome)
+                if self._status is not None:
+                    return
+                self._sigma *= self._kappa
+                continue
+            go_on = self._failed(step, outcome)
+            yield step
+            if not go_on:
+                return
+        # Earlier NLPs may have failed and been retried: the count ended it.
+        self._status = Status.NOT_CONVERGED
+        self._message = (
+            f"{opts.max_homotopy_iter} NLPs solved, complementarity residual "
+            f"{self._residual:.2e} > {opts.comp_tol:.1e}"
+        )
+
+    def _next_nlp(self) -> tuple[Relaxation, _NlpOutcome]:
+        """Solve the NLP at the current ``sigma``; its `Relaxation` (no state yet)."""
+        mpcc = self._mpcc
+        out = self._solver._solve_nlp(
+            self._warm,
+            self._t_start + self._limit,
+            x0=np.concatenate([self._w, self._extra]),
+            p=np.concatenate([self._p, [self._sigma]]),
+            lbx=self._lbx,
+            ubx=self._ubx,
+            lam_x0=self._lam_x,
+            lam_g0=self._lam_g,
+        )
+        ok = ipopt_stats.succeeded(out.status)
+        w_new = out.x[: mpcc.n_w]
+        res_new = mpcc.complementarity_residual(w_new, self._p)
+        stats = NlpSolveStats(
+            sigma=self._sigma,
+            comp_residual=res_new,
+            iterations=out.iterations,
+            cpu_time=out.wall_time,
+            status=out.status,
+            success=ok,
+            function_time=out.function_time,
+        )
+        self._stats.append(stats)
+        if self._options.verbose:
+            self._solver._print_row(len(self._stats), stats)
+        return Relaxation(self._sigma, w_new, res_new, stats, ok), out
+
+    def _accepted(self, step: Relaxation, out: _NlpOutcome) -> Relaxation:
+        """Take a solved NLP as the run's point; the step with its state."""
+        opts = self._options
+        self._w, self._residual = step.w, step.comp_residual
+        self._extra = out.x[self._mpcc.n_w :]
+        self._last_ok_sigma = step.sigma
+        self._failed_at, self._retried = None, []
+        state = HomotopyState(self._w.copy(), self._extra.copy(), out.lam_x, out.lam_g, step.sigma)
+        self._last_solved = state
+        if opts.warm_start_duals:
+            self._lam_x, self._lam_g, self._warm = out.lam_x, out.lam_g, True
+        converged = self._residual <= opts.comp_tol
+        if converged:
+            self._status = Status.SOLVED
+            self._message = f"complementarity residual {self._residual:.2e} <= {opts.comp_tol:.1e}"
+        return replace(step, w=self._w.copy(), converged=converged, state=state)
+
+    def _failed(self, step: Relaxation, out: _NlpOutcome) -> bool:
+        """Handle a failed NLP: whether the homotopy retries (else it ends)."""
+        sigma, ipopt_status = step.sigma, step.status
+        if out.nonfinite is not None or ipopt_status == _INVALID:
+            # The functions are undefined where the iterates go: a retry (another
+            # sigma, another start) evaluates them there again.
+            point = out.nonfinite if out.nonfinite is not None else out.x
+            self._nonfinite = np.array(point[: self._mpcc.n_w], dtype=float)
+            self._status = Status.FAILED
+            self._message = f"an NLP function was not finite (NaN or Inf) at sigma = {sigma:.3g}"
+            self._keep_if_first(step)
+            return False
+        timed_out = "CpuTime" in ipopt_status or ipopt_status == STOPPED
+        status = Status.TIME_LIMIT if timed_out else Status.FAILED
+        if ipopt_status == STOPPED:
+            self._message = (
+                f"time limit of {self._named:.3g} s reached in the NLP at sigma = {sigma:.3g}"
+            )
+        else:
+            if self._failed_at is None:
+                self._failed_at = (sigma, ipopt_status)
+            else:
+                self._retried.append(sigma)
+            self._message = _failure_message(
+                self._failed_at, self._retried, ipopt_status, self._last_ok_sigma
+            )
+        if status is Status.FAILED and self._retries < self._max_retries:
+            self._retry()
+            return True
+        self._status = status
+        self._keep_if_first(step)
+        return False
+
+    def _retry(self) -> None:
+        self._retries += 1
+        if self._last_ok_sigma is not None:
+            # Too long a step in sigma: go back and take a shorter one,
+            # from the last solution but with fresh multipliers.
+            self._kappa = math.sqrt(self._kappa)
+            self._sigma = self._last_ok_sigma * self._kappa
+        else:
+            # The first NLP failed (IPOPT ran out of iterations or found
+            # the relaxation locally infeasible from w0): relax more. The
+            # start w is still w0; the multipliers start afresh.
+            self._sigma /= self._kappa
+        self._lam_x, self._lam_g = np.zeros_like(self._lam_x), np.zeros_like(self._lam_g)
+        self._warm = False
+
+    def _keep_if_first(self, step: Relaxation) -> None:
+        # Without a solved NLP the failed one's point is the run's.
+        if self._last_ok_sigma is None:
+            self._w, self._residual = step.w, step.comp_residual
+
+    def result(self) -> MpccResult:
+        """The outcome so far: the homotopy's end, or where its caller stopped it."""
+        status, message = self._status, self._message
+        if status is None:
+            status = Status.NOT_CONVERGED
+            message = (
+                f"stopped after {len(self._stats)} NLPs, complementarity residual "
+                f"{self._residual:.2e} > {self._options.comp_tol:.1e}"
+            )
+        return self._outcome(self._w, self._residual, status, message, finished=False)
+
+    def finish(self, w: np.ndarray, message: str = "finished by a branch solve") -> MpccResult:
+        """The outcome with the caller's exactly complementary point ``w`` (a branch
+        solve's, say) in place of the homotopy's: status ``"solved"``, ``finished``."""
+        w = np.asarray(w, dtype=float)
+        residual = self._mpcc.complementarity_residual(w, self._p)
+        return self._outcome(w, residual, Status.SOLVED, message, finished=True)
+
+    def _outcome(
+        self, w: np.ndarray, residual: float, status: Status, message: str, *, finished: bool
+    ) -> MpccResult:
+        if self._options.verbose and not self._reported:
+            print(f"  -> {status}: {message}", file=sys.stderr, flush=True)
+            self._reported = True
+        return MpccResult(
+            w=w,
+            # The MPCC's objective: the relaxed NLP's adds the penalty of the
+            # l1 and elastic relaxations.
+            f=self._mpcc.objective_value(w, self._p),
+            comp_residual=residual,
+            status=status,
+            message=message,
+            lam_x=self._lam_x,
+            lam_g=self._lam_g,
+            nlp_stats=tuple(self._stats),
+            cpu_time=time.perf_counter() - self._t_start,
+            finished=finished,
+            last_solved=self._last_solved,
+            nonfinite=self._nonfinite,
+        )
+
+
+def homotopy_phase(nlp_stats: tuple[NlpSolveStats, ...]) -> PhaseStats:
+    """The `PhaseStats` of a homotopy's NLPs (time: those that measured it)."""
+    return PhaseStats(
+        "homotopy",
+        nlps=len(nlp_stats),
+        ipopt_iterations=sum(s.iterations for s in nlp_stats),
+        time=sum(s.cpu_time for s in nlp_stats if math.isfinite(s.cpu_time)),
+    )
 
 
 def _failure_message(

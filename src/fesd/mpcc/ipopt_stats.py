@@ -5,7 +5,10 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 
-__all__ = ["function_time", "iterations"]
+__all__ = ["IPOPT_SUCCESS", "function_time", "iterations", "succeeded"]
+
+#: IPOPT's return statuses of a converged solve (the second: to its acceptable tolerances).
+IPOPT_SUCCESS = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 
 #: CasADi's timers of the NLP functions IPOPT calls (``record_time``).
 _FUNCTION_TIMERS = ("nlp_f", "nlp_g", "nlp_grad", "nlp_grad_f", "nlp_jac_g", "nlp_hess_l")
@@ -30,3 +33,9 @@ def function_time(stats: Mapping[str, object]) -> float:
         float(stats[f"t_wall_{name}"]) for name in _FUNCTION_TIMERS if f"t_wall_{name}" in stats
     ]
     return float(sum(times)) if times else math.nan
+
+
+def succeeded(status: object, *, acceptable: bool = True) -> bool:
+    """Whether IPOPT's return ``status`` is a converged solve; ``acceptable=False``: only
+    to its own tolerances (``Solve_Succeeded``), not to the acceptable ones."""
+    return str(status) in (IPOPT_SUCCESS if acceptable else IPOPT_SUCCESS[:1])

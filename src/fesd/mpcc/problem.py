@@ -7,13 +7,16 @@ min f(w, p)  s.t.  lbw <= w <= ubw,  lbg <= g(w, p) <= ubg,
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
+from collections.abc import Callable
+from typing import TYPE_CHECKING, TypeVar
 
 import casadi as ca
 import numpy as np
 
 from fesd._validate import as_vector
 from fesd.numeric import NumericFunction
+
+_T = TypeVar("_T")
 
 if TYPE_CHECKING:
     from pathlib import Path
@@ -87,11 +90,18 @@ class Mpcc:
     def n_comp(self) -> int:
         return int(self.G.numel())
 
+    def cached(self, key: str, build: Callable[[], _T]) -> _T:
+        """What ``build()`` returns, built on the first call with ``key`` and kept with
+        this MPCC (its functions and structure, asked for by many solvers)."""
+        if key not in self._functions:
+            self._functions[key] = build()
+        return self._functions[key]
+
     def _function(self, key: str, outputs: list[ca.SX]) -> NumericFunction:
         # Built on first use and cached: evaluation helpers are called every step.
-        if key not in self._functions:
-            self._functions[key] = NumericFunction(ca.Function(key, [self.w, self.p], outputs))
-        return self._functions[key]
+        return self.cached(
+            key, lambda: NumericFunction(ca.Function(key, [self.w, self.p], outputs))
+        )
 
     def complementarity_values(self, w: np.ndarray, p: np.ndarray | None = None):
         """``(G(w, p), H(w, p))`` as arrays."""

@@ -15,7 +15,7 @@ import numpy as np
 
 from fesd.mpcc.problem import Mpcc
 
-__all__ = ["bound_anchors", "separable_support", "side_floors"]
+__all__ = ["bound_anchors", "separable_support", "side_floors", "side_structure"]
 
 
 def separable_support(mpcc: Mpcc, side: ca.SX) -> list[list[int] | None]:
@@ -31,14 +31,14 @@ def separable_support(mpcc: Mpcc, side: ca.SX) -> list[list[int] | None]:
     ``None`` marks entries without that structure (a negative floor among
     them: with the variables at their bounds the side would be negative).
     """
-    return _separable(mpcc, side)[0]
+    return side_structure(mpcc, side)[0]
 
 
 def bound_anchors(mpcc: Mpcc, side: ca.SX) -> list[np.ndarray | None]:
     """Per entry of ``side`` with a `separable_support`: ``[values, coefficients]``,
     the bound each of its variables takes where the side is least, and its
     coefficient; empty for data; ``None`` where the side is not separable."""
-    return _separable(mpcc, side)[1]
+    return side_structure(mpcc, side)[1]
 
 
 def side_floors(
@@ -61,16 +61,14 @@ def side_floors(
     return out[0], out[1]
 
 
-def _separable(mpcc: Mpcc, side: ca.SX) -> tuple[list, list]:
+def side_structure(mpcc: Mpcc, side: ca.SX) -> tuple[list, list]:
     """`separable_support` and `bound_anchors` of ``side``; for ``mpcc.G`` and
     ``mpcc.H`` computed once per `Mpcc` (relaxations, branch solves and the
     solver's set-up all ask)."""
     key = "sides.G" if side is mpcc.G else "sides.H" if side is mpcc.H else None
     if key is None:
         return _structure(mpcc, side)
-    if key not in mpcc._functions:
-        mpcc._functions[key] = _structure(mpcc, side)
-    return mpcc._functions[key]
+    return mpcc.cached(key, lambda: _structure(mpcc, side))
 
 
 def _structure(mpcc: Mpcc, side: ca.SX) -> tuple[list, list]:

@@ -11,7 +11,16 @@ import casadi as ca
 import numpy as np
 
 from fesd.discretization import LOBATTO_IIIC_LIMITATION
-from fesd.mpcc import BranchNlp, HomotopyOptions, HomotopySolver, NlpSolveStats
+from fesd.mpcc import (
+    BranchNlp,
+    HomotopyOptions,
+    HomotopyRun,
+    HomotopySolver,
+    MpccResult,
+    NlpSolveStats,
+    branch_ipopt,
+    ipopt_succeeded,
+)
 from fesd.optimal_control.options import FreeTime
 from fesd.optimal_control.transcription import (
     BRANCH_ACTIVE,
@@ -29,8 +38,6 @@ _BRANCH_COST_SLACK = 1e-3
 # Branch NLP rounds that may add boundaries to exact step equilibration, and
 # the residual of eta * dh that calls for one.
 _BRANCH_ROUNDS = 3
-# IPOPT tolerance of the branch NLP: its solution is the one returned.
-_BRANCH_TOL = 1e-10
 _STEP_EQ_TOL = 1e-9
 # An element shorter than this fraction of the nominal length in a homotopy
 # point has collapsed (see OcpSolver._absorb_collapsed).
@@ -55,11 +62,22 @@ _LISTED = 3
 
 @dataclass
 class _Run:
-    """What one solve counts and reports: branch NLPs, and a callback per NLP."""
+    """What one solve counts and reports: branch NLPs, and a progress report per NLP."""
 
+    t_start: float = 0.0
+    report: Callable[[Progress], object] | None = None
     branch_solves: int = 0
-    nlp_done: Callable[[str], None] | None = None
     branch_stats: list[NlpSolveStats] = field(default_factory=list)
+    #: NLPs reported so far.
+    n_nlp: int = 0
+
+    def nlp_done(self, detail: str) -> None:
+        """Report one more NLP (if there is a report)."""
+        if self.report is None:
+            return
+        self.n_nlp += 1
+        elapsed = time.perf_counter() - self.t_start
+        self.report(Progress("ocp", "NLP", self.n_nlp, None, elapsed, detail=detail))
 
 
 class OcpSolver:
@@ -93,55 +111,35 @@ class OcpSolver:
         if self._homotopy is None or self._homotopy.options != options:
             self._homotopy = HomotopySolver(tr.mpcc_homotopy, options)
         solver = self._homotopy
-        run = _Run()
-        on_nlp = None
-        n_nlp = 0
-        if report is not None:
-
-            def nlp_done(detail: str) -> None:
-                nonlocal n_nlp
-                n_nlp += 1
-                elapsed = time.perf_counter() - t_start
-                report(Progress("ocp", "NLP", n_nlp, None, elapsed, detail=detail))
-
-            def on_nlp(st) -> None:
-                nlp_done(
-                    f"homotopy sigma = {st.sigma:.1e}, comp. residual {st.comp_residual:.1e}, "
-                    f"{st.iterations} IPOPT iterations"
-                )
-
-            run.nlp_done = nlp_done
+        run = _Run(t_start, report)
         p = tr.parameters(p_values, x0=x0)
         try:
             w = initial_guess(tr, x_guess, u_guess, p) if start is None else self._start(start, p)
         except UndefinedGuess as err:
             w = np.clip(tr.mpcc_relaxed.w0, tr.mpcc_relaxed.lbw, tr.mpcc_relaxed.ubw)
             return self._result(w, p, Status.FAILED, str(err), (), False, run, t_start)
-        stats = []
+        stats: list[NlpSolveStats] = []
         if o.method == "smoothing":
             result = None
             for sigma in o.smoothing_sigmas:
                 p = tr.parameters(p_values, sigma, x0)
-                result = solver.solve(
-                    w,
-                    p,
-                    lam_x0=None if result is None else result.lam_x,
-                    lam_g0=None if result is None else result.lam_g,
-                    on_nlp=on_nlp,
+                result = self._homotopy_of(
+                    solver.iterate(
+                        w,
+                        p,
+                        lam_x0=None if result is None else result.lam_x,
+                        lam_g0=None if result is None else result.lam_g,
+                    ),
+                    run,
                 )
                 stats.extend(result.nlp_stats)
                 w = result.w
                 if not result.success:
                     break
+            assert result is not None  # OcpOptions: smoothing_sigmas is not empty
         else:
-            finisher = (lambda w_k, _res: self._finish(w_k, p, options, run)) if o.polish else None
-            result = solver.solve(
-                w,
-                p,
-                finisher=finisher,
-                finish_below=o.polish_below,
-                on_nlp=on_nlp,
-            )
+            finish = (lambda w_k: self._finish(w_k, p, options, run)) if o.polish else None
+            result = self._homotopy_of(solver.iterate(w, p), run, finish, o.polish_below)
             stats.extend(result.nlp_stats)
             w = result.w
         status, message = result.status, result.message
@@ -167,8 +165,33 @@ class OcpSolver:
         out = self._result(w, p, status, message, tuple(stats), polished, run, t_start)
         if report is not None:
             note = f"cost {out.cost:.10g}" if out.success else f"failed: {out.message}"
-            report(Progress("ocp", "NLP", n_nlp, None, out.solve_time, detail=note, finished=True))
+            report(
+                Progress("ocp", "NLP", run.n_nlp, None, out.solve_time, detail=note, finished=True)
+            )
         return out
+
+    @staticmethod
+    def _homotopy_of(
+        homotopy: HomotopyRun,
+        run: _Run,
+        finish: Callable[[np.ndarray], np.ndarray | None] | None = None,
+        finish_below: float = 0.0,
+    ) -> MpccResult:
+        """Run ``homotopy``, reporting each NLP; ``finish`` (a branch NLP) is tried after
+        every solved NLP whose residual is below ``finish_below`` until one succeeds."""
+        for step in homotopy:
+            st = step.stats
+            run.nlp_done(
+                f"homotopy sigma = {st.sigma:.1e}, comp. residual {st.comp_residual:.1e}, "
+                f"{st.iterations} IPOPT iterations"
+            )
+            if finish is None or not step.solved or step.converged:
+                continue
+            if step.comp_residual <= finish_below:
+                finished = finish(step.w)
+                if finished is not None:
+                    return homotopy.finish(finished)
+        return homotopy.result()
 
     def _start(self, start: np.ndarray, p: np.ndarray) -> np.ndarray:
         """A previous solution as the initial guess: within the bounds, with this
@@ -244,12 +267,11 @@ class OcpSolver:
         not worse than the relaxed point (a worse one means a wrong branch); else None."""
         run.branch_solves += 1
         w_pol, ipopt_status, _ = self._branch_nlp(w, p, options, run)
-        if run.nlp_done is not None:
-            run.nlp_done(f"branch NLP {ipopt_status}")
+        run.nlp_done(f"branch NLP {ipopt_status}")
         exact = self.tr.mpcc_exact
         f_relaxed, f_branch = exact.objective_value(w, p), exact.objective_value(w_pol, p)
         ok = (
-            ipopt_status == "Solve_Succeeded"
+            ipopt_succeeded(ipopt_status, acceptable=False)
             and exact.complementarity_residual(w_pol, p) <= options.comp_tol
             and exact.constraint_violation(w_pol, p) <= 1e-6
             and f_branch <= f_relaxed + _BRANCH_COST_SLACK * max(1.0, abs(f_relaxed))
@@ -261,11 +283,7 @@ class OcpSolver:
         if self._branch is None or self._branch[0] != options:
             # Smooth and started close to its solution: IPOPT's defaults, not the
             # homotopy's barrier tuning, and the final tolerance.
-            ipopt = {
-                "tol": min(options.nlp_tol, _BRANCH_TOL),
-                "max_iter": options.max_iter,
-                "max_cpu_time": options.max_cpu_time,
-            }
+            ipopt = branch_ipopt(options)
             switchable = ca.vertcat(
                 *[dh for _, _, dh in self.tr._step_eq], *[end for _, _, end in self.tr._exits]
             )
@@ -321,8 +339,8 @@ class OcpSolver:
             return out
         again = self._branch_nlp_of(w, p, options, run, collapsed)
         f = self.tr.mpcc_exact.objective_value
-        if str(again[1]) == "Solve_Succeeded" and (
-            str(out[1]) != "Solve_Succeeded"
+        if ipopt_succeeded(again[1], acceptable=False) and (
+            not ipopt_succeeded(out[1], acceptable=False)
             or f(again[0], p) <= f(out[0], p) + _BRANCH_COST_SLACK * max(1.0, abs(f(out[0], p)))
         ):
             return again
@@ -351,7 +369,7 @@ class OcpSolver:
             t0 = time.perf_counter()
             w_b, status, iterations = branch.solve(w, p, mask, fixed=fixed, **kw)
             residual = self.tr.mpcc_exact.complementarity_residual(w_b, p)
-            ok = str(status) == "Solve_Succeeded"  # what _finish accepts
+            ok = ipopt_succeeded(status, acceptable=False)  # what _finish accepts
             elapsed = time.perf_counter() - t0
             run.branch_stats.append(
                 NlpSolveStats(math.nan, residual, int(iterations), elapsed, str(status), ok)
