@@ -6,8 +6,8 @@ min f(w, p)  s.t.  lbw <= w <= ubw,  lbg <= g(w, p) <= ubg,
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
 from collections.abc import Callable
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, TypeVar
 
 import casadi as ca

@@ -9,11 +9,11 @@ from dataclasses import replace
 import numpy as np
 
 from fesd.discretization import LOBATTO_IIIC_LIMITATION
-from fesd.mpcc import branch_by_trend
 from fesd.progress import Progress
 from fesd.results import SimResult, StepStats, active_sets, switch_times_of
 from fesd.simulation.sensitivity import StepChain
 from fesd.simulation.step_problem import BEFORE, StepProblem
+from fesd.simulation.strategy import solve_step as _solve_step
 from fesd.status import Interrupted, Status
 
 
@@ -126,155 +126,6 @@ def run_steps(
         )
     sens = None if chain is None else chain.result()
     return _assemble(problem, trajectory, stats, status, message, build_time, t_start, sens)
-
-
-def _solve_step(
-    problem: StepProblem,
-    k: int,
-    t_now: float,
-    w_guess: np.ndarray,
-    pvec,
-    can_split: bool = False,
-):
-    """Solve one step; returns the solution (or last iterate), its statistics, the
-    iterates at which the equations were not finite (the homotopy's first), whether
-    an NLP evaluation was not finite (which ends the step attempt), and the readout
-    of the solution where the solve gave it (else None).
-
-    ``can_split``: the caller splits a failed step; a step whose branch solves
-    show that it holds more switches than its elements fails at once (method
-    ``"split"``), without the homotopy.
-    """
-    opts = problem.simulation
-    newton = problem.newton
-    newton_iters = 0
-    undefined: list[np.ndarray] = []
-
-    def stats(method: str, w: np.ndarray, status: Status, message: str, **work) -> StepStats:
-        # cpu_time is the caller's: it times the whole step.
-        comp = work.get("comp")
-        return StepStats(
-            step=k,
-            t_start=t_now,
-            method=method,
-            polished=work.get("polished", False),
-            nlp_solves=work.get("nlp_solves", 0),
-            ipopt_iterations=work.get("ipopt_iterations", 0),
-            newton_iterations=newton_iters,
-            comp_residual=problem.mpcc.complementarity_residual(w, pvec) if comp is None else comp,
-            cpu_time=0.0,
-            status=status,
-            message=message,
-        )
-
-    def branch_solve(w0: np.ndarray, mask: np.ndarray, **kw):
-        sol = newton.solve(w0, pvec, mask, **kw)
-        if sol.nonfinite:
-            undefined.append(sol.w)
-        return sol
-
-    def without_nlp(method: str, w: np.ndarray, message: str):
-        return w, stats(method, w, Status.SOLVED, message), undefined, False, None
-
-    # Located switches after which the step stays infeasible with no further
-    # switch placed: the step holds more than its elements can.
-    beyond = 0
-    if opts.predict_active_set:
-        fast = problem.solve_predicted(w_guess, pvec)
-        if fast is not None:
-            w, newton_iters, comp, out = fast
-            stat = stats("predicted", w, Status.SOLVED, "branch solution accepted", comp=comp)
-            return w, stat, undefined, False, out
-        # Nothing switches in a predicted step: its grid is equidistant.
-        mask = newton.mask_from(w_guess, pvec)
-        branch = branch_solve(w_guess, mask, fixed=problem.fixed_when_predicted)
-        newton_iters += branch.iterations
-        if branch.accepted:
-            return without_nlp("predicted", branch.w, branch.message)
-        if problem.options.fesd:
-            x = pvec[problem.param_slice("x0")]
-            p = problem.pt_at_start(pvec)
-            active = problem.active_sets(w_guess, pvec)
-            for cand in problem.switch_candidates(x, p, active, branch.w, pvec):
-                w_try = problem.guess(x, cand.algs, cand.h)
-                sol = branch_solve(w_try, newton.mask_from(w_try, pvec))
-                newton_iters += sol.iterations
-                if sol.accepted and problem.well_formed(sol.w):
-                    return without_nlp(
-                        "predicted_switch", sol.w, "switch located by a branch solve"
-                    )
-                if sol.residual > opts.newton_tol:
-                    continue
-                # The first switch is placed but the step is infeasible after it:
-                # a second one follows in the same step.
-                second = False
-                for w_two, _ in problem.later_switch_candidates(x, p, cand, sol.w, pvec):
-                    sol2 = branch_solve(w_two, newton.mask_from(w_two, pvec))
-                    newton_iters += sol2.iterations
-                    if sol2.accepted and problem.well_formed(sol2.w):
-                        return without_nlp(
-                            "predicted_switch", sol2.w, "two switches located by branch solves"
-                        )
-                    second = second or sol2.residual <= opts.newton_tol
-                if problem.well_formed(sol.w) and not second:
-                    beyond += 1
-
-    if beyond and can_split and not undefined:
-        # No solution of this step with its elements: split it now rather than
-        # after a homotopy that cannot succeed. (Not where a branch solve met a
-        # non-finite value: shorter steps go there too, and the homotopy's guard
-        # ends the step at once, naming the expression.)
-        message = (
-            f"{beyond} located switch(es) leave the step infeasible, and no further "
-            "switch fits its elements"
-        )
-        stat = stats("split", branch.w, Status.FAILED, message)
-        return branch.w, stat, undefined, False, None
-
-    polished = False
-    iterates: list[np.ndarray] = []
-
-    def finish(w: np.ndarray, _residual: float) -> np.ndarray | None:
-        nonlocal newton_iters, polished
-        masks = [newton.mask_from(w, pvec)]
-        if iterates:
-            # Where the smaller side is not the zero one, the trend tells.
-            trend = branch_by_trend(problem.mpcc, iterates[-1], w, pvec)
-            if np.any(trend != masks[0]):
-                masks.append(trend)
-        iterates.append(np.array(w, dtype=float))
-        for mask in masks:
-            sol = branch_solve(w, mask)
-            newton_iters += sol.iterations
-            if sol.accepted and problem.well_formed(sol.w):
-                polished = True
-                return sol.w
-        return None
-
-    result = problem.homotopy.solve(
-        w_guess,
-        pvec,
-        finisher=finish if opts.polish else None,
-        finish_below=opts.polish_below,
-    )
-    if result.nonfinite is not None:
-        # The NLP's point first: the failure hint names the expression there.
-        undefined.insert(0, result.nonfinite)
-    w = result.w
-    if result.success and opts.polish and not polished:
-        finished = finish(w, result.comp_residual)
-        if finished is not None:
-            w = finished
-    stat = stats(
-        "homotopy",
-        w,
-        result.status,
-        result.message,
-        polished=polished,
-        nlp_solves=result.n_nlp,
-        ipopt_iterations=result.iterations,
-    )
-    return w, stat, undefined, result.nonfinite is not None, None
 
 
 def _failure_hint(
