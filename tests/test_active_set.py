@@ -6,6 +6,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
+from fesd.mpcc import active_set
 from fesd.mpcc import (
     METHODS,
     ActiveSetOptions,
@@ -374,7 +375,9 @@ def test_phase_one_moves_to_the_fallback_after_one_retry() -> None:
         ActiveSetOptions(retries_before_fallback=-1)
 
 
-def test_the_feasibility_lpec_waits_for_the_last_relaxation_far_from_a_branch() -> None:
+def test_the_feasibility_lpec_waits_for_the_last_relaxation_far_from_a_branch(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
     # Scholtes fails at a residual far above identify_below: the expensive
     # projection onto a branch is left to after the fallback relaxation.
     # (Without the violation measure after Phase I, which solves this one:
@@ -384,13 +387,13 @@ def test_the_feasibility_lpec_waits_for_the_last_relaxation_far_from_a_branch() 
         mpcc, ActiveSetOptions(infeasibility_lpecs=0), HomotopyOptions(max_iter=1)
     )
     calls = []
-    projected = solver._projected_branch
+    projected = active_set._Solve.projected_branch
 
-    def counted(w, p, stats):
-        calls.append(mpcc.complementarity_residual(w, p))
-        return projected(w, p, stats)
+    def counted(self, w):
+        calls.append(mpcc.complementarity_residual(w, self.p))
+        return projected(self, w)
 
-    solver._projected_branch = counted
+    monkeypatch.setattr(active_set._Solve, "projected_branch", counted)
     result = solver.solve()
     assert not result.success
     assert result.nlp_stats[0].comp_residual > 1e-3
@@ -416,6 +419,19 @@ def _branch_behind_a_constraint() -> Mpcc:
     )
 
 
+class _GaveUp:
+    """A homotopy run that has ended with ``result`` (no NLP left to iterate)."""
+
+    def __init__(self, result) -> None:
+        self._result = result
+
+    def __iter__(self):
+        return iter(())
+
+    def result(self):
+        return self._result
+
+
 def test_a_homotopy_that_gave_up_is_continued_from_its_last_solved_nlp() -> None:
     # The first homotopy is made to give up after two solved NLPs (sigma 1,
     # 0.1: as if the next one and its retry had failed), at a point whose
@@ -433,23 +449,23 @@ def test_a_homotopy_that_gave_up_is_continued_from_its_last_solved_nlp() -> None
     probe = ActiveSetSolver(mpcc)
     mask = probe.branch.branch_at(gave_up.w, mpcc.p0)
     assert mask.tolist() == [0.0]  # b = 0
-    assert not probe._feasible(probe.branch.solve(gave_up.w, mpcc.p0, mask)[0], mpcc.p0)
+    assert not probe.feasible(probe.branch.solve(gave_up.w, mpcc.p0, mask)[0], mpcc.p0)
 
     def solver_with_calls(**options):
         solver = ActiveSetSolver(mpcc, ActiveSetOptions(**options))
         calls = []
         for k, homotopy in enumerate(solver._homotopies):
-            real = homotopy.solve
+            real = homotopy.iterate
 
             def spy(*args, _k=k, _real=real, **kwargs):
                 calls.append(
                     (_k, kwargs.get("resume"), kwargs.get("kappa"), kwargs.get("max_retries"))
                 )
                 if len(calls) == 1:
-                    return gave_up
+                    return _GaveUp(gave_up)
                 return _real(*args, **kwargs)
 
-            homotopy.solve = spy
+            homotopy.iterate = spy
         return solver, calls
 
     solver, calls = solver_with_calls()

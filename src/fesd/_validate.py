@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import math
 import numbers
+from collections.abc import Collection, Mapping
+from dataclasses import fields
 
 import casadi as ca
 import numpy as np
@@ -24,6 +26,7 @@ __all__ = [
     "check_positive",
     "is_int",
     "is_number",
+    "split_options",
     "symbol_id",
     "symbol_ids",
 ]
@@ -162,3 +165,27 @@ def symbol_id(sym: ca.SX) -> int:
 def symbol_ids(expr: ca.SX) -> dict[int, str]:
     """The symbols ``expr`` depends on: identity -> name (the name for messages)."""
     return {symbol_id(s): str(s) for s in ca.symvar(expr)}
+
+
+def split_options(
+    kwargs: Mapping[str, object],
+    *classes: type,
+    exclude: Collection[str] = (),
+    context: str = "",
+) -> list[dict]:
+    """Route keyword options to the dataclasses that own them (by field name): one dict
+    per class, each key in the first class that has that field.
+
+    Names in ``exclude`` are no option here (a caller sets them). Raises
+    ``ValueError`` naming the first keyword no class knows, with ``context``
+    (such as ``" of method 'scholtes'"``) and the valid names.
+    """
+    names = [{f.name for f in fields(c)} - set(exclude) for c in classes]
+    routed: list[dict] = [{} for _ in classes]
+    for key, value in kwargs.items():
+        owner = next((i for i, n in enumerate(names) if key in n), None)
+        if owner is None:
+            valid = sorted(set().union(*names))
+            raise ValueError(f"{key}: unknown option{context}; valid options are {valid}")
+        routed[owner][key] = value
+    return routed

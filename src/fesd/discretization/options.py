@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 
-from fesd._validate import check_bool, check_choice, check_int, check_number
+from fesd._validate import check_bool, check_choice, check_int, check_number, split_options
 from fesd.discretization.modes import CROSS_COMPLEMENTARITY, STEP_EQUILIBRATION
 from fesd.rk import EXPLICIT_SCHEMES, SCHEMES, ButcherTableau, tableau
 
@@ -165,21 +165,3 @@ class DiscretizationOptions:
         if self.right_boundary_point == "auto":
             return not self.tableau.is_stiffly_accurate
         return bool(self.right_boundary_point)
-
-
-def split_options(kwargs: dict, *classes: type) -> list[dict]:
-    """Route keyword options to the dataclasses that own them.
-
-    Raises ``ValueError`` naming any keyword no class knows, with the valid names.
-    """
-    routed: list[dict] = [{} for _ in classes]
-    names = [{f.name for f in fields(c)} for c in classes]
-    for key, value in kwargs.items():
-        for i, n in enumerate(names):
-            if key in n:
-                routed[i][key] = value
-                break
-        else:
-            valid = sorted(set().union(*names))
-            raise ValueError(f"{key}: unknown option; valid options are {valid}")
-    return routed

@@ -55,6 +55,7 @@ __all__ = [
     "InfeasibilityCertificate",
     "Mpcc",
     "MpccResult",
+    "MpccSolver",
     "NlpSolveStats",
     "Relaxation",
     "example_mpcc",
@@ -79,6 +80,7 @@ _LAZY = {
     "InfeasibilityCertificate": "infeasibility",
     "minimise_violation": "infeasibility",
     "METHODS": "methods",
+    "MpccSolver": "methods",
     "solve": "methods",
 }
 

@@ -42,42 +42,46 @@ import time
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
 
-import casadi as ca
 import numpy as np
 
 from fesd._validate import check_fraction, check_int, check_positive
-from fesd.mpcc._quiet import quiet_stdout as _quiet_stdout
-from fesd.mpcc.branch import BranchNlp, branch_of
-from fesd.mpcc.homotopy import HomotopyOptions, HomotopySolver, MpccResult, PhaseStats
-from fesd.mpcc.infeasibility import ViolationLpec, ViolationNlp, dive, minimise_violation
+from fesd.mpcc.branch import NEAR_START, BranchNlp, branch_ipopt, branch_of
+from fesd.mpcc.homotopy import (
+    HomotopyOptions,
+    HomotopyRun,
+    HomotopySolver,
+    MpccResult,
+    PhaseStats,
+    homotopy_phase,
+)
+from fesd.mpcc.infeasibility import (
+    InfeasibilityCertificate,
+    ViolationLpec,
+    ViolationNlp,
+    ViolationResult,
+    dive,
+    minimise_violation,
+)
+from fesd.mpcc.ipopt_stats import succeeded as ipopt_succeeded
+from fesd.mpcc.lpec import Lpec
 from fesd.mpcc.problem import Mpcc
 from fesd.mpcc.relaxations import RELAXATIONS, grouped_pairs
-from fesd.numeric import NumericFunction
 from fesd.status import Status
 
 __all__ = ["ActiveSetOptions", "ActiveSetSolver", "classify_stationarity"]
 
-_IPOPT_OK = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 # Binaries of a feasibility LPEC at most (the pairs nearest to biactive).
 _MAX_BINARIES = 200
 # Absolute part of the branch-gap test (objectives at round-off level of 0).
 _GAP_FLOOR = 1e-9
-# Every branch NLP here starts next to its solution (a relaxed solution, an
-# LPEC step): IPOPT's defaults (barrier 0.1, bound push 1e-2) would first move
-# it back to the centre; on degenerate branches (DSCOB) it then stalls there
-# with a violation above the tolerance, where from the near start it stays feasible.
-_NEAR_START = {
-    "mu_init": 1e-6,
-    "bound_push": 1e-8,
-    "bound_frac": 1e-8,
-    "slack_bound_push": 1e-8,
-    "slack_bound_frac": 1e-8,
-}
 
 
 @dataclass(frozen=True)
 class ActiveSetOptions:
     """Options of the active-set method (those of its homotopy are `HomotopyOptions`).
+
+    Why the defaults are what they are (the NOSBENCH problems behind them):
+    ``benchmarks/README.md``, "Why the active-set defaults".
 
     Parameters
     ----------
@@ -89,46 +93,40 @@ class ActiveSetOptions:
     fallback_relaxations : tuple of str
         Relaxations Phase I tries, in order, when the homotopy's relaxation
         (`HomotopyOptions.relaxation`) ends without a feasible complementary
-        point; the elastic l-infinity mode recovers where the first NLP of
-        plain Scholtes is infeasible, and ``"scholtes_grouped"`` where the
-        Scholtes path of stage-wise pairs runs into a locally infeasible
-        relaxation (NOSBENCH TIMF1D_004 STEP_3; its aggregated twin STEP_4
-        is solved from the Scholtes path). ``"scholtes_grouped"`` is skipped
-        on an MPCC without pairs that share a side when plain ``"scholtes"``
-        runs too (it would be that homotopy again).
+        point: the elastic l-infinity mode for a first NLP that is
+        infeasible, ``"scholtes_grouped"`` for a Scholtes path of pairs that
+        share a side and runs into a locally infeasible relaxation. The
+        latter is skipped on an MPCC without pairs that share a side when
+        plain ``"scholtes"`` runs too (it would be that homotopy again).
     retries_before_fallback : int
         Retries (`HomotopyOptions.max_retries`, at most) of every homotopy
-        but the last one before Phase I moves on to the next relaxation. A
-        homotopy whose NLPs keep failing at one ``sigma`` (IPOPT at its
-        iteration limit again after each shorter step, DSCSP) rarely gets
-        past it, and each retry costs as much as a fallback's whole path.
+        but the last one before Phase I moves on to the next relaxation (a
+        homotopy whose NLPs keep failing at one ``sigma`` rarely gets past
+        it, and each retry costs as much as a fallback's whole path).
     resume_kappa : float or None
         A homotopy that gives up (an NLP failed again after its retries)
         without a feasible point is continued once from its last solved NLP,
         primal and dual, with ``sigma`` reduced by this factor per step and
-        no retry, before the next relaxation starts from ``w0``. The retries start
-        that point with fresh multipliers, from which IPOPT may fail where
-        it succeeds warm (TFPOB STEP_3 at ``sigma = 1e-2``). ``None``: never.
+        no retry, before the next relaxation starts from ``w0`` (the retries
+        start that point with fresh multipliers, from which IPOPT may fail
+        where it succeeds warm). ``None``: never.
     identify_below : float
         Phase I tries a branch NLP once the relaxed residual is below this
         (and again after each later NLP whose point names a branch not tried
-        yet). On large NOSBENCH problems the last homotopy steps cost the
-        most (IPOPT struggles as ``sigma -> 0``) while the branch is often
-        clear from a residual of 1e-4: its BNLP ends Phase I far earlier.
+        yet): the branch is often clear long before the homotopy's last,
+        dearest NLPs.
     branch_gap : float
         A Phase I branch NLP ends the homotopy only if its objective exceeds
         the relaxed point's by at most ``branch_gap * |f| + 1e-9``: the
         relaxation's objective approaches the MPCC's from below, so a branch
         much dearer than the relaxed point it came from is likely the wrong
-        one (on NOSBENCH dev, DSCSP_020 took a branch 3% dearer). Such a
-        point is kept, the homotopy goes on, and Phase I returns the best
-        point it found.
+        one. Such a point is kept, the homotopy goes on, and Phase I returns
+        the best point it found.
     look_ahead : int
         NLPs the homotopy goes on for after a branch passed the gap test;
-        Phase I then returns the cheapest branch found. A later relaxed point
-        can head for a cheaper local minimiser: on NOSBENCH CARTIM_035
-        STEWART_4 the branch at residual 3e-4 gives 14.0 and the next Scholtes
-        NLP's branch 13.33. Not once half the time limit has passed.
+        Phase I then returns the cheapest branch found (a later relaxed point
+        can head for a cheaper local minimiser). Not once half the time
+        limit has passed.
     biactive_tol : float
         A pair is biactive when both of its sides are below this.
     lpec_rho : float
@@ -153,10 +151,10 @@ class ActiveSetOptions:
         start; 0: the measure is not minimised and no infeasibility is certified.
     infeasibility_starts : int
         Starts of the measure besides Phase I's point: the first this many
-        solved relaxed points of Phase I, loosest first. Phase I's point is
+        solved relaxed points of Phase I, loosest first (Phase I's point is
         where a relaxation path failed, often next to a stationary point of
-        the measure with a positive value while a loose relaxation's point
-        leads to a feasible branch (all six NOSBENCH RFB1S dev problems).
+        the measure with a positive value, while a loose relaxation's point
+        may lead to a feasible branch).
     """
 
     start: str = "homotopy"
@@ -223,7 +221,11 @@ def classify_stationarity(nu_G: np.ndarray, nu_H: np.ndarray, tol: float = 1e-8)
 
 
 class ActiveSetSolver:
-    """The active-set method on one `Mpcc`; build once, call `solve` many times."""
+    """The active-set method on one `Mpcc`; build once, call `solve` many times.
+
+    What a solve counts and its deadline live in a per-call `_Solve`: the
+    solver holds only what it built.
+    """
 
     def __init__(
         self,
@@ -256,333 +258,50 @@ class ActiveSetSolver:
         )
         self.homotopy = self._homotopies[0]
         t_build = time.perf_counter()
-        self.branch = BranchNlp(
-            mpcc,
-            {
-                "tol": min(h.nlp_tol, 1e-10),
-                "max_iter": h.max_iter,
-                "max_cpu_time": h.max_cpu_time,
-                **_NEAR_START,
-            },
-        )
+        # Every branch NLP here starts next to its solution (a relaxed solution,
+        # an LPEC step).
+        self.branch = BranchNlp(mpcc, branch_ipopt(h, near_start=True))
         # What building one NLP of this MPCC costs: a solver that is not built
         # yet is not started with less than twice this left.
         self._build_time = time.perf_counter() - t_build
-        w, p = mpcc.w, mpcc.p
-        # First-order data of the LPEC, sparse where it matters.
-        self._linearisation = NumericFunction(
-            ca.Function(
-                "lpec_data",
-                [w, p],
-                [
-                    ca.gradient(mpcc.f, w),
-                    mpcc.g,
-                    ca.jacobian(mpcc.g, w),
-                    mpcc.G,
-                    ca.jacobian(mpcc.G, w),
-                    mpcc.H,
-                    ca.jacobian(mpcc.H, w),
-                ],
-            ),
-            sparse=(2, 4, 6),
-        )
-
-    # -- the pieces -------------------------------------------------------------
+        self.lpec = Lpec(mpcc, self.options.biactive_tol)
 
     #: The violation measure's NLP and LPEC, built when first needed.
     _violation: tuple[ViolationNlp, ViolationLpec] | None = None
 
-    def _after_phase_one(self, w, p, relaxed, branch_stats, stats):
-        """``(w, certificate)`` after a Phase I without a feasible point.
-
-        The violation measure is minimised from Phase I's point, then from its
-        first solved relaxed points (loose relaxations, far from the branch
-        that failed) and its start (``relaxed[-1]``), each while time is left:
-        a point that violates nothing by more than ``constraint_tol`` gives its
-        branch NLP, which ends the search if feasible; if it is not, the point
-        is returned uncertified. Otherwise the certificate of the least violation found is returned
-        (``None`` if no start ended at a certified point).
-        """
-        opts = self.options
-        best, near = None, None
-        for start in [w, *relaxed]:
-            built = self._violation is not None
-            if self._time_left() <= (0.0 if built else 2.0 * self._build_time):
-                break
-            out = self._minimise_violation(start, p, stats)
-            if out.certificate is not None:
-                if best is None or out.violation < best.violation:
-                    best = out
-                continue
-            largest = max(
-                self.mpcc.constraint_violation(out.w, p),
-                self.mpcc.complementarity_residual(out.w, p),
-            )
-            if largest <= opts.constraint_tol:
-                # Feasible to the NLP's accuracy: its branch NLP makes it exact.
-                w_b, ok = self._bnlp(out.w, p, out.mask, branch_stats)
-                if ok:
-                    return w_b, None
-                if self._feasible(out.w, p):
-                    return out.w, None
-                if near is None or out.violation < near.violation:
-                    near = out
-        if near is not None:
-            # A point that violates nothing by more than constraint_tol refutes
-            # any certificate of the other starts: not infeasible, just not
-            # exactly complementary (its branch NLP failed; degenerate branches).
-            return near.w, None
-        if best is None:
-            return w, None
-        # Before the claim, the branches depth first from Phase I's start (the
-        # measure's minima are local; on NOSBENCH RFB1S every start above ends
-        # at a positive one while feasible branches exist).
-        search = "not run"
-        if self._time_left() > 0:
-            t0 = time.perf_counter()
-            outcome, w_d, mask_d, nodes = dive(
-                self.mpcc,
-                relaxed[-1],
-                p,
-                nlp=self._violation[0],
-                deadline=self._deadline_at,
-                feasible_tol=opts.constraint_tol,
-            )
-            stats["nlps"] += nodes
-            stats["nlp_time"] += time.perf_counter() - t0
-            search = outcome
-            if outcome == "feasible":
-                w_b, ok = self._bnlp(w_d, p, mask_d, branch_stats)
-                if ok:
-                    return w_b, None
-                return w_d, None  # feasible to constraint_tol, maybe not exactly complementary
-        return best.w, replace(best.certificate, search=search)
-
-    def _minimise_violation(self, w: np.ndarray, p: np.ndarray, stats: dict):
-        """`minimise_violation` from ``w`` within the deadline; its `ViolationResult`."""
+    def violation_solvers(self) -> tuple[ViolationNlp, ViolationLpec]:
+        """The violation measure's NLP and LPEC (built on the first call)."""
         if self._violation is None:
             h = self.homotopy_options
             nlp = ViolationNlp(
                 self.mpcc,
-                {"max_iter": h.max_iter, "max_cpu_time": h.max_cpu_time, **_NEAR_START},
+                {"max_iter": h.max_iter, "max_cpu_time": h.max_cpu_time, **NEAR_START},
             )
             self._violation = (nlp, ViolationLpec(self.mpcc))
-        nlp, lpec = self._violation
-        out = minimise_violation(
-            self.mpcc,
-            w,
-            p,
-            nlp=nlp,
-            lpec=lpec,
-            deadline=self._deadline_at,
-            max_lpec=self.options.infeasibility_lpecs,
-            feasible_tol=self.options.constraint_tol,
-        )
-        stats["nlps"] += out.nlps
-        stats["lpecs"] += out.lpecs
-        stats["iterations"] += out.iterations
-        stats["nlp_time"] += out.nlp_time
-        stats["lpec_time"] += out.lpec_time
-        return out
+        return self._violation
 
-    #: ``time.perf_counter()`` at which the running `solve` must stop.
-    _deadline_at: float = math.inf
+    @property
+    def violation_built(self) -> bool:
+        return self._violation is not None
 
-    def _time_left(self) -> float:
-        return self._deadline_at - time.perf_counter()
+    @property
+    def build_time(self) -> float:
+        """Seconds that building one NLP of this MPCC took (the branch NLP)."""
+        return self._build_time
 
-    def _lpec_time_limit(self) -> float:
-        # At most 30 s per MILP, and never past the deadline.
-        return max(min(30.0, self._deadline_at - time.perf_counter()), 0.1)
-
-    def _bnlp(
-        self,
-        w: np.ndarray,
-        p: np.ndarray,
-        mask: np.ndarray,
-        stats: dict,
-        max_iter: int | None = None,
-    ):
-        if self._time_left() <= 0:
-            # Past the deadline IPOPT would stop at its first iteration, after
-            # its set-up (seconds on a large MPCC): the point as it is.
-            return w, self._feasible(w, p)
-        t0 = time.perf_counter()
-        w_b, status, iterations = self.branch.solve(
-            w, p, mask, deadline=self._deadline_at, max_iter=max_iter
-        )
-        stats["nlps"] += 1
-        stats["iterations"] += iterations
-        stats["time"] += time.perf_counter() - t0
-        # The point is what counts, not IPOPT's verdict: a BNLP stopped by its
-        # iteration limit is often feasible and exactly complementary already
-        # (its optimality error stalls near ``tol``). Such a point is a valid
-        # start for Phase II, whose LPEC then judges its stationarity.
-        return w_b, self._feasible(w_b, p)
-
-    def _feasible(self, w: np.ndarray, p: np.ndarray) -> bool:
+    def feasible(self, w: np.ndarray, p: np.ndarray) -> bool:
+        """Whether ``w`` meets ``constraint_tol`` and ``comp_tol`` at ``p``."""
         mpcc = self.mpcc
         return (
             mpcc.constraint_violation(w, p) <= self.options.constraint_tol
             and mpcc.complementarity_residual(w, p) <= self.homotopy_options.comp_tol
         )
 
-    def _lpec(
-        self,
-        w: np.ndarray,
-        p: np.ndarray,
-        mask: np.ndarray,
-        rho: float,
-        *,
-        free: np.ndarray | None = None,
-        feasibility: bool = False,
-    ):
-        """Solve an LPEC at ``w``: ``(value, d, new_mask, n_free)``, or ``None``.
-
-        The pairs in ``free`` (default: the biactive ones) choose their zero
-        side by a binary; the others keep the side ``mask`` gives them.
-        ``feasibility``: minimise the violation of the linearised constraints
-        (elastic slacks) instead of the linearised objective, to find a branch
-        near an infeasible point.
-        """
-        # SciPy on first use: scipy.optimize alone takes longer to import than fesd.
-        import scipy.optimize as so
-        import scipy.sparse as sp
-
-        mpcc = self.mpcc
-        grad, g, Jg, G, JG, H, JH = self._linearisation(w, p)
-        n = mpcc.n_w
-        if free is None:
-            tol = self.options.biactive_tol
-            free = np.flatnonzero((np.abs(G) <= tol) & (np.abs(H) <= tol))
-        nb = free.size
-        Jg, JG, JH = sp.csr_matrix(Jg), sp.csr_matrix(JG), sp.csr_matrix(JH)
-        g = np.asarray(g, float).ravel()
-        g_lo, g_hi = mpcc.lbg - g, mpcc.ubg - g
-        rows_g = np.flatnonzero(np.isfinite(g_lo) | np.isfinite(g_hi))
-        m = rows_g.size if feasibility else 0
-        # Variables: d (n), z (nb), then elastic slacks s+ and s- (m each).
-        if feasibility:
-            c = np.concatenate([np.zeros(n + nb), np.ones(2 * m)])
-        else:
-            c = np.concatenate([np.asarray(grad, float).ravel(), np.zeros(nb)])
-        lb = np.concatenate([np.maximum(mpcc.lbw - w, -rho), np.zeros(nb), np.zeros(2 * m)])
-        ub = np.concatenate([np.minimum(mpcc.ubw - w, rho), np.ones(nb), np.full(2 * m, np.inf)])
-        lb, ub = np.minimum(lb, ub), np.maximum(lb, ub)
-        blocks, lo, hi = [], [], []
-
-        def add(A: sp.spmatrix, a_lo: np.ndarray, a_hi: np.ndarray) -> None:
-            keep = np.isfinite(a_lo) | np.isfinite(a_hi)
-            if np.any(keep):
-                blocks.append(A[np.flatnonzero(keep)])
-                lo.append(a_lo[keep])
-                hi.append(a_hi[keep])
-
-        def rows(J: sp.spmatrix, z_cols: sp.spmatrix | None = None) -> sp.spmatrix:
-            right = sp.csr_matrix((J.shape[0], nb)) if z_cols is None else z_cols
-            rest = sp.csr_matrix((J.shape[0], 2 * m))
-            return sp.hstack([J, right, rest], format="csr")
-
-        if feasibility:
-            eye = sp.identity(m, format="csr")
-            A = sp.hstack([Jg[rows_g], sp.csr_matrix((m, nb)), eye, -eye], format="csr")
-            add(A, g_lo[rows_g], g_hi[rows_g])
-        else:
-            add(rows(Jg), g_lo, g_hi)
-        # Pairs off the free set keep their branch: the zero side stays zero
-        # (linearised), the other nonnegative.
-        others = np.setdiff1d(np.arange(mpcc.n_comp), free)
-        for J, side, zero in ((JG, G, mask > 0.5), (JH, H, mask <= 0.5)):
-            on = others[zero[others]]
-            off = others[~zero[others]]
-            add(rows(J[on]), -side[on], -side[on])
-            add(rows(J[off]), -side[off], np.full(off.size, np.inf))
-        if nb:
-            # Binary z_i: z = 0 keeps G_i + dG_i = 0, z = 1 keeps H_i + dH_i = 0;
-            # the big M is the largest value a side can reach in the region.
-            JGb, JHb = JG[free], JH[free]
-            MG = np.abs(G[free]) + rho * np.asarray(abs(JGb).sum(axis=1)).ravel() + 1e-12
-            MH = np.abs(H[free]) + rho * np.asarray(abs(JHb).sum(axis=1)).ravel() + 1e-12
-            add(rows(JGb), -G[free], np.full(nb, np.inf))
-            add(rows(JHb), -H[free], np.full(nb, np.inf))
-            add(rows(JGb, -sp.diags(MG)), np.full(nb, -np.inf), -G[free])
-            add(rows(JHb, sp.diags(MH)), np.full(nb, -np.inf), MH - H[free])
-        constraints = []
-        if blocks:
-            A = sp.vstack(blocks, format="csr")
-            constraints = [so.LinearConstraint(A, np.concatenate(lo), np.concatenate(hi))]
-        integrality = np.concatenate([np.zeros(n), np.ones(nb), np.zeros(2 * m)])
-        with _quiet_stdout():
-            res = so.milp(
-                c,
-                constraints=constraints,
-                integrality=integrality,
-                bounds=so.Bounds(lb, ub),
-                options={"time_limit": self._lpec_time_limit(), "disp": False},
-            )
-        if res.x is None:
-            return None
-        d = res.x[:n]
-        new_mask = mask.copy()
-        if nb:
-            new_mask[free] = (res.x[n : n + nb] < 0.5).astype(float)
-        return float(res.fun), d, new_mask, nb
-
-    def _projected_branch(self, w: np.ndarray, p: np.ndarray, stats: dict) -> np.ndarray | None:
-        """A feasible BNLP solution near an infeasible point, by a feasibility LPEC.
-
-        The pairs that are small on both sides (within ten times the worst
-        pair) choose their branch by binaries so that the linearised
-        constraints are met as closely as possible; that branch's BNLP is
-        solved from the moved point.
-        """
-        mpcc = self.mpcc
-        if self._time_left() <= 0:
-            return None
-        G, H = mpcc.complementarity_values(w, p)
-        small = np.minimum(np.abs(G), np.abs(H))
-        scale = 10.0 * max(float(small.max(initial=0.0)), self.options.biactive_tol)
-        free = np.flatnonzero((np.abs(G) <= scale) & (np.abs(H) <= scale))
-        if free.size > _MAX_BINARIES:
-            free = free[np.argsort(np.maximum(np.abs(G), np.abs(H))[free])[:_MAX_BINARIES]]
-        t0 = time.perf_counter()
-        out = self._lpec(w, p, branch_of(mpcc, w, p), 1.0, free=free, feasibility=True)
-        stats["lpecs"] = stats.get("lpecs", 0) + 1
-        stats["time"] += time.perf_counter() - t0
-        if out is None:
-            return None
-        _, d, new_mask, _ = out
-        w_b, ok = self._bnlp(w + d, p, new_mask, stats)
-        return w_b if ok else None
-
     def stationarity_at(self, w: np.ndarray, p: np.ndarray | None = None) -> tuple[str, int]:
         """Stationarity type (multipliers only, no LPEC) and biactive count of a point."""
         p = self.mpcc.p0 if p is None else p
-        stats = {"nlps": 0, "iterations": 0, "time": 0.0}
-        return self._stationarity(w, p, branch_of(self.mpcc, w, p), stats)
-
-    def _stationarity(self, w: np.ndarray, p: np.ndarray, mask: np.ndarray, stats: dict):
-        """``(type, n_biactive)`` from the tightened NLP's multipliers at ``w``."""
-        G, H = self.mpcc.complementarity_values(w, p)
-        both = (np.abs(G) <= self.options.biactive_tol) & (np.abs(H) <= self.options.biactive_tol)
-        if not np.any(both):
-            return "S", 0
-        if self._time_left() <= 0:  # a classification is not worth the overshoot
-            return "unknown", int(np.count_nonzero(both))
-        t0 = time.perf_counter()
-        # Only a classification: within the budget of a step's BNLP (the
-        # tightened NLP of a degenerate point can stall to IPOPT's own limit).
-        _, status, iterations = self.branch.solve(
-            w, p, mask, both=both, deadline=self._deadline_at, max_iter=self.options.step_max_iter
-        )
-        stats["nlps"] += 1
-        stats["iterations"] += iterations
-        stats["time"] += time.perf_counter() - t0
-        nus = self.branch.side_multipliers(both) if status in _IPOPT_OK else None
-        kind = "unknown" if nus is None else classify_stationarity(*nus)
-        return kind, int(np.count_nonzero(both))
-
-    # -- the method -------------------------------------------------------------
+        call = _Solve(self, np.asarray(p, dtype=float), math.inf, math.inf)
+        return call.stationarity(w, branch_of(self.mpcc, w, p))
 
     def solve(
         self,
@@ -597,224 +316,479 @@ class ActiveSetSolver:
         ``run_limit``: the limit of the whole run that ``time_limit`` is the
         rest of, which time-limit messages name (default ``time_limit``).
         """
-        mpcc, opts = self.mpcc, self.options
-        p = np.array(mpcc.p0 if p is None else p, dtype=float)
-        t_start = time.perf_counter()
-        self._deadline_at = t_start + time_limit
-        run_limit = time_limit if run_limit is None else run_limit
-        branch_stats = {"nlps": 0, "iterations": 0, "time": 0.0}
-        # Feasible complementary BNLP points of Phase I, with their objectives.
-        found: list[tuple[float, np.ndarray]] = []
+        mpcc = self.mpcc
+        p_val = np.array(mpcc.p0 if p is None else p, dtype=float)
+        call = _Solve(self, p_val, time_limit, time_limit if run_limit is None else run_limit)
+        return call.run(np.array(mpcc.w0 if w0 is None else w0, dtype=float))
 
-        tried: set[bytes] = set()
+
+@dataclass
+class _Work:
+    """What one phase of a solve did (`PhaseStats` at its end)."""
+
+    nlps: int = 0
+    lpecs: int = 0
+    iterations: int = 0
+    time: float = 0.0
+    #: (the violation measure) seconds in its LPECs; ``time`` is in its NLPs.
+    lpec_time: float = 0.0
+
+
+class _Solve:
+    """One call of `ActiveSetSolver.solve`: its deadline, the work it counts, and what
+    Phase I found so far."""
+
+    def __init__(
+        self, solver: ActiveSetSolver, p: np.ndarray, time_limit: float, run_limit: float
+    ) -> None:
+        self.solver = solver
+        self.mpcc = solver.mpcc
+        self.opts = solver.options
+        self.p = p
+        self.t_start = time.perf_counter()
+        self.time_limit = time_limit
+        #: ``time.perf_counter()`` at which this solve must stop.
+        self.deadline = self.t_start + time_limit
+        self.run_limit = run_limit
+        self.branch = _Work()
+        self.lpec = _Work()
+        self.violation = _Work()
+        # Feasible complementary BNLP points of Phase I, with their objectives.
+        self.found: list[tuple[float, np.ndarray]] = []
+        # The branches (masks as bytes) whose BNLP Phase I tried.
+        self.tried: set[bytes] = set()
         # The first solved relaxed points of Phase I (starts of the violation
         # measure if Phase I finds nothing feasible).
-        relaxed: list[np.ndarray] = []
+        self.relaxed: list[np.ndarray] = []
+        # A Phase I branch passed the gap test; NLPs looked ahead since.
+        self.accepted, self.looked = False, 0
 
-        def keep(w_k: np.ndarray, _sigma: float) -> None:
-            if len(relaxed) < opts.infeasibility_starts:
-                relaxed.append(w_k)
+    # -- time ---------------------------------------------------------------------
 
-        accepted, looked = False, 0
+    def elapsed(self) -> float:
+        return time.perf_counter() - self.t_start
 
-        def cheapest() -> np.ndarray:
-            return min(found, key=lambda c: c[0])[1]
+    def time_left(self) -> float:
+        return self.deadline - time.perf_counter()
 
-        def ahead_or_end() -> np.ndarray | None:
-            """None to go on relaxing; else Phase I's point, the cheapest found."""
-            nonlocal looked
-            if not accepted:
-                return None  # no branch yet, or only dear ones: relax further
-            early = time.perf_counter() - t_start < 0.5 * time_limit
-            if looked < opts.look_ahead and early:
-                looked += 1
-                return None
-            return cheapest()
+    def lpec_time_limit(self) -> float:
+        # At most 30 s per MILP, and never past the deadline.
+        return max(min(30.0, self.deadline - time.perf_counter()), 0.1)
 
-        def identify(w_k: np.ndarray, _residual: float) -> np.ndarray | None:
-            nonlocal accepted
-            if time.perf_counter() - t_start > time_limit:
-                return cheapest() if accepted else None
-            mask = self.branch.branch_at(w_k, p)
-            key = mask.tobytes()
-            if key in tried:
-                # The same branch again: its BNLP (from a nearby point) failed
-                # or was dear already; relax further before trying another.
-                return ahead_or_end()
-            tried.add(key)
-            w_b, ok = self._bnlp(w_k, p, mask, branch_stats)
-            if not ok:
-                return ahead_or_end()
-            f_b = mpcc.objective_value(w_b, p)
-            found.append((f_b, w_b))
-            f_relaxed = mpcc.objective_value(w_k, p)
-            # Relative, as NOSBENCH judges objectives: a floor of 1 would let a
-            # branch 30 times dearer pass on a problem whose optimum is ~1e-5.
-            if f_b <= f_relaxed + opts.branch_gap * abs(f_relaxed) + _GAP_FLOOR:
-                accepted = True
-            return ahead_or_end()
+    # -- the method -----------------------------------------------------------------
 
-        def conclude(run: MpccResult, last: bool) -> np.ndarray:
-            """Phase I's point after a homotopy ``run`` (``last``: no relaxation follows)."""
-            w = run.w
-            if run.finished:
-                return w
-            # The homotopy's end, or its branch (also after a failed
-            # homotopy), against the dear branches found on the way.
-            end = w if self._feasible(w, p) else None
-            if end is None:
-                mask = self.branch.branch_at(w, p)
-                if mask.tobytes() not in tried:
-                    w_b, ok = self._bnlp(w, p, mask, branch_stats)
-                    end = w_b if ok else None
-            if end is not None:
-                found.append((mpcc.objective_value(end, p), end))
-            if found:
-                return cheapest()
-            if last or run.comp_residual <= opts.identify_below:
-                # The feasibility LPEC has up to _MAX_BINARIES binaries (tens
-                # of seconds of MILP): worth it near a branch, or as the last
-                # resort, not before a fallback from far away (a relaxation
-                # that failed at sigma ~ 1e-2).
-                projected = self._projected_branch(w, p, branch_stats)
-                if projected is not None:
-                    return projected
-            return w
-
-        w_start = np.array(mpcc.w0 if w0 is None else w0, dtype=float)
-        phase1 = None
-        w = w_start
-        if opts.start == "given" and not self._feasible(w_start, p):
-            w_b, ok = self._bnlp(w_start, p, self.branch.branch_at(w_start, p), branch_stats)
-            w = w_b if ok else w
-        if opts.start == "homotopy" or not self._feasible(w, p):
-            # The branch of the guess is infeasible (or no guess): relax, with
-            # the fallback relaxations while no feasible point turns up.
-            for k in range(len(self._homotopies)):
-                last = k == len(self._homotopies) - 1
-                if phase1 is not None and time.perf_counter() - t_start > time_limit:
-                    break
-                if phase1 is not None and not self._homotopies.built(k):
-                    if self._time_left() < 2.0 * self._build_time:
-                        break  # building it would overrun the limit
-                homotopy = self._homotopies[k]
-                remaining = max(time_limit - (time.perf_counter() - t_start), 1e-3)
-                run = homotopy.solve(
-                    w_start,
-                    p,
-                    finisher=identify,
-                    finish_below=opts.identify_below,
-                    time_limit=remaining,
-                    on_solved=keep,
-                    run_limit=run_limit,
-                )
-                phase1 = run if phase1 is None else _merged(phase1, run)
-                w = conclude(run, last)
-                resume = opts.resume_kappa is not None and run.status is Status.FAILED
-                if resume and run.last_solved is not None and not self._feasible(w, p):
-                    # The homotopy gave up (an NLP failed after its retries)
-                    # and nothing feasible came of it: continue it from its
-                    # last solved NLP, primal and dual, in shorter steps.
-                    # Its retries went back to that point with fresh
-                    # multipliers; on TFPOB (STEP_3) only the warm ones get
-                    # past sigma 1e-2, before another relaxation from w0.
-                    # No retries: where the first warm step fails too
-                    # (DSCSP_023), a cold retry of it is the costly NLP again.
-                    remaining = time_limit - (time.perf_counter() - t_start)
-                    if remaining > 0:
-                        state = run.last_solved
-                        run = homotopy.solve(
-                            p=p,
-                            resume=state,
-                            kappa=opts.resume_kappa,
-                            max_retries=0,
-                            finisher=identify,
-                            finish_below=opts.identify_below,
-                            time_limit=remaining,
-                            run_limit=run_limit,
-                        )
-                        phase1 = _merged(phase1, run)
-                        if run.finished or run.last_solved is not state:
-                            # (No NLP solved: its end is the point just concluded.)
-                            w = conclude(run, last)
-                if self._feasible(w, p):
-                    break
-        violation_stats = {
-            "nlps": 0,
-            "lpecs": 0,
-            "iterations": 0,
-            "nlp_time": 0.0,
-            "lpec_time": 0.0,
-        }
+    def run(self, w_start: np.ndarray) -> MpccResult:
+        feasible, p = self.solver.feasible, self.p
+        w, phase1 = self.phase_one(w_start)
         certificate = None
-        if opts.infeasibility_lpecs > 0 and not self._feasible(w, p):
-            w, certificate = self._after_phase_one(
-                w, p, [*relaxed, w_start], branch_stats, violation_stats
-            )
-        mask = branch_of(mpcc, w, p)
-        f = mpcc.objective_value(w, p)
-
-        # Phase II: LPECs from a feasible, complementary point.
-        lpec_stats = {"lpecs": 0, "time": 0.0}
-        certified = False
-        rho = opts.lpec_rho
-        if self._feasible(w, p):
-            while lpec_stats["lpecs"] < opts.max_lpec and rho >= opts.lpec_rho_min:
-                if time.perf_counter() - t_start > time_limit:
-                    break
-                t0 = time.perf_counter()
-                out = self._lpec(w, p, mask, rho)
-                lpec_stats["lpecs"] += 1
-                lpec_stats["time"] += time.perf_counter() - t0
-                if out is None:
-                    break
-                value, d, new_mask, nb = out
-                if value >= -opts.descent_tol * max(1.0, abs(f)):
-                    certified = True  # no descent within the trust region
-                    break
-                w_new, ok = self._bnlp(w + d, p, new_mask, branch_stats, opts.step_max_iter)
-                f_new = mpcc.objective_value(w_new, p) if ok else math.inf
-                if ok and f_new < f - opts.descent_tol * max(1.0, abs(f)):
-                    w, f, mask = w_new, f_new, branch_of(mpcc, w_new, p)
-                    rho = opts.lpec_rho
-                else:
-                    rho *= 0.1
+        if self.opts.infeasibility_lpecs > 0 and not feasible(w, p):
+            w, certificate = self.after_phase_one(w, [*self.relaxed, w_start])
+        w, mask, certified = self.phase_two(w)
         kind, n_biactive = "unknown", 0
-        if self._feasible(w, p):  # (an infeasible point has no stationarity type)
-            kind, n_biactive = self._stationarity(w, p, mask, branch_stats)
+        if feasible(w, p):  # (an infeasible point has no stationarity type)
+            kind, n_biactive = self.stationarity(w, mask)
         if certified and kind in ("M", "C", "W", "unknown"):
             kind = "B"
-        return self._result(
+        return self.result(w, phase1, kind, n_biactive, certificate)
+
+    def phase_one(self, w_start: np.ndarray) -> tuple[np.ndarray, MpccResult | None]:
+        """Phase I's point, and the outcome of its homotopies (``None``: none ran)."""
+        feasible, p = self.solver.feasible, self.p
+        w = w_start
+        if self.opts.start == "given" and not feasible(w_start, p):
+            w_b, ok = self.bnlp(w_start, self.solver.branch.branch_at(w_start, p))
+            w = w_b if ok else w
+        if self.opts.start == "given" and feasible(w, p):
+            return w, None
+        # The branch of the guess is infeasible (or no guess): relax, with
+        # the fallback relaxations while no feasible point turns up.
+        homotopies = self.solver._homotopies
+        phase1: MpccResult | None = None
+        for k in range(len(homotopies)):
+            if phase1 is not None and not self._may_start(k):
+                break
+            w, phase1 = self._relax(k, w_start, phase1)
+            if feasible(w, p):
+                break
+        return w, phase1
+
+    def _may_start(self, k: int) -> bool:
+        """Whether time is left for the ``k``-th homotopy (after the first)."""
+        if self.elapsed() > self.time_limit:
+            return False
+        # Building a solver not built yet would overrun the limit.
+        built = self.solver._homotopies.built(k)
+        return built or self.time_left() >= 2.0 * self.solver.build_time
+
+    def _relax(
+        self, k: int, w_start: np.ndarray, phase1: MpccResult | None
+    ) -> tuple[np.ndarray, MpccResult]:
+        """Phase I's point after the ``k``-th homotopy (and its continuation), with the
+        outcome of all homotopies so far."""
+        opts, p = self.opts, self.p
+        homotopies = self.solver._homotopies
+        last = k == len(homotopies) - 1
+        homotopy = homotopies[k]
+        remaining = max(self.time_limit - self.elapsed(), 1e-3)
+        run = self.identified(
+            homotopy.iterate(w_start, p, time_limit=remaining, run_limit=self.run_limit),
+            keep=True,
+        )
+        phase1 = run if phase1 is None else _merged(phase1, run)
+        w = self.conclude(run, last)
+        resume = opts.resume_kappa is not None and run.status is Status.FAILED
+        if not (resume and run.last_solved is not None and not self.solver.feasible(w, p)):
+            return w, phase1
+        # The homotopy gave up (an NLP failed after its retries) and nothing
+        # feasible came of it: continue it from its last solved NLP, primal and
+        # dual, in shorter steps. Its retries went back to that point with fresh
+        # multipliers; on TFPOB (STEP_3) only the warm ones get past sigma 1e-2,
+        # before another relaxation from w0. No retries: where the first warm
+        # step fails too (DSCSP_023), a cold retry of it is the costly NLP again.
+        remaining = self.time_limit - self.elapsed()
+        if remaining <= 0:
+            return w, phase1
+        state = run.last_solved
+        run = self.identified(
+            homotopy.iterate(
+                p=p,
+                resume=state,
+                kappa=opts.resume_kappa,
+                max_retries=0,
+                time_limit=remaining,
+                run_limit=self.run_limit,
+            ),
+            keep=False,
+        )
+        phase1 = _merged(phase1, run)
+        if run.finished or run.last_solved is not state:
+            # (No NLP solved: its end is the point just concluded.)
+            w = self.conclude(run, last)
+        return w, phase1
+
+    def identified(self, run: HomotopyRun, *, keep: bool) -> MpccResult:
+        """The homotopy ``run``, ended by the first branch NLP that `identify` accepts
+        (tried after every solved NLP below ``identify_below``); ``keep``: its
+        solved points are starts of the violation measure."""
+        opts = self.opts
+        for step in run:
+            if not step.solved:
+                continue
+            if keep and len(self.relaxed) < opts.infeasibility_starts:
+                self.relaxed.append(step.w)
+            if step.converged or step.comp_residual > opts.identify_below:
+                continue
+            finished = self.identify(step.w)
+            if finished is not None:
+                return run.finish(finished)
+        return run.result()
+
+    def identify(self, w_k: np.ndarray) -> np.ndarray | None:
+        """Phase I's point if the branch of the relaxed point ``w_k`` ends it; else None."""
+        mpcc, opts, p = self.mpcc, self.opts, self.p
+        if self.elapsed() > self.time_limit:
+            return self.cheapest() if self.accepted else None
+        mask = self.solver.branch.branch_at(w_k, p)
+        key = mask.tobytes()
+        if key in self.tried:
+            # The same branch again: its BNLP (from a nearby point) failed
+            # or was dear already; relax further before trying another.
+            return self.ahead_or_end()
+        self.tried.add(key)
+        w_b, ok = self.bnlp(w_k, mask)
+        if not ok:
+            return self.ahead_or_end()
+        f_b = mpcc.objective_value(w_b, p)
+        self.found.append((f_b, w_b))
+        f_relaxed = mpcc.objective_value(w_k, p)
+        # Relative, as NOSBENCH judges objectives: a floor of 1 would let a
+        # branch 30 times dearer pass on a problem whose optimum is ~1e-5.
+        if f_b <= f_relaxed + opts.branch_gap * abs(f_relaxed) + _GAP_FLOOR:
+            self.accepted = True
+        return self.ahead_or_end()
+
+    def cheapest(self) -> np.ndarray:
+        return min(self.found, key=lambda c: c[0])[1]
+
+    def ahead_or_end(self) -> np.ndarray | None:
+        """None to go on relaxing; else Phase I's point, the cheapest found."""
+        if not self.accepted:
+            return None  # no branch yet, or only dear ones: relax further
+        early = self.elapsed() < 0.5 * self.time_limit
+        if self.looked < self.opts.look_ahead and early:
+            self.looked += 1
+            return None
+        return self.cheapest()
+
+    def conclude(self, run: MpccResult, last: bool) -> np.ndarray:
+        """Phase I's point after a homotopy ``run`` (``last``: no relaxation follows)."""
+        p = self.p
+        w = run.w
+        if run.finished:
+            return w
+        # The homotopy's end, or its branch (also after a failed
+        # homotopy), against the dear branches found on the way.
+        end = w if self.solver.feasible(w, p) else None
+        if end is None:
+            mask = self.solver.branch.branch_at(w, p)
+            if mask.tobytes() not in self.tried:
+                w_b, ok = self.bnlp(w, mask)
+                end = w_b if ok else None
+        if end is not None:
+            self.found.append((self.mpcc.objective_value(end, p), end))
+        if self.found:
+            return self.cheapest()
+        if last or run.comp_residual <= self.opts.identify_below:
+            # The feasibility LPEC has up to _MAX_BINARIES binaries (tens
+            # of seconds of MILP): worth it near a branch, or as the last
+            # resort, not before a fallback from far away (a relaxation
+            # that failed at sigma ~ 1e-2).
+            projected = self.projected_branch(w)
+            if projected is not None:
+                return projected
+        return w
+
+    def phase_two(self, w: np.ndarray) -> tuple[np.ndarray, np.ndarray, bool]:
+        """Phase II from ``w``: LPECs from a feasible, complementary point. The point
+        reached, its branch, and whether the last LPEC certified it (no descent)."""
+        mpcc, opts, p = self.mpcc, self.opts, self.p
+        mask = branch_of(mpcc, w, p)
+        if not self.solver.feasible(w, p):
+            return w, mask, False
+        f = mpcc.objective_value(w, p)
+        rho = opts.lpec_rho
+        while self.lpec.lpecs < opts.max_lpec and rho >= opts.lpec_rho_min:
+            if self.elapsed() > self.time_limit:
+                break
+            t0 = time.perf_counter()
+            out = self.solver.lpec.solve(w, p, mask, rho, time_limit=self.lpec_time_limit())
+            self.lpec.lpecs += 1
+            self.lpec.time += time.perf_counter() - t0
+            if out is None:
+                break
+            if out.value >= -opts.descent_tol * max(1.0, abs(f)):
+                return w, mask, True  # no descent within the trust region
+            w_new, ok = self.bnlp(w + out.d, out.mask, opts.step_max_iter)
+            f_new = mpcc.objective_value(w_new, p) if ok else math.inf
+            if ok and f_new < f - opts.descent_tol * max(1.0, abs(f)):
+                w, f, mask = w_new, f_new, branch_of(mpcc, w_new, p)
+                rho = opts.lpec_rho
+            else:
+                rho *= 0.1
+        return w, mask, False
+
+    # -- the pieces -------------------------------------------------------------
+
+    def bnlp(
+        self, w: np.ndarray, mask: np.ndarray, max_iter: int | None = None
+    ) -> tuple[np.ndarray, bool]:
+        """The branch NLP of ``mask`` from ``w``: its point, and whether it is feasible."""
+        p = self.p
+        if self.time_left() <= 0:
+            # Past the deadline IPOPT would stop at its first iteration, after
+            # its set-up (seconds on a large MPCC): the point as it is.
+            return w, self.solver.feasible(w, p)
+        t0 = time.perf_counter()
+        w_b, status, iterations = self.solver.branch.solve(
+            w, p, mask, deadline=self.deadline, max_iter=max_iter
+        )
+        self.branch.nlps += 1
+        self.branch.iterations += iterations
+        self.branch.time += time.perf_counter() - t0
+        # The point is what counts, not IPOPT's verdict: a BNLP stopped by its
+        # iteration limit is often feasible and exactly complementary already
+        # (its optimality error stalls near ``tol``). Such a point is a valid
+        # start for Phase II, whose LPEC then judges its stationarity.
+        return w_b, self.solver.feasible(w_b, p)
+
+    def projected_branch(self, w: np.ndarray) -> np.ndarray | None:
+        """A feasible BNLP solution near an infeasible point, by a feasibility LPEC.
+
+        The pairs that are small on both sides (within ten times the worst
+        pair) choose their branch by binaries so that the linearised
+        constraints are met as closely as possible; that branch's BNLP is
+        solved from the moved point.
+        """
+        mpcc, p = self.mpcc, self.p
+        if self.time_left() <= 0:
+            return None
+        G, H = mpcc.complementarity_values(w, p)
+        small = np.minimum(np.abs(G), np.abs(H))
+        scale = 10.0 * max(float(small.max(initial=0.0)), self.opts.biactive_tol)
+        free = np.flatnonzero((np.abs(G) <= scale) & (np.abs(H) <= scale))
+        if free.size > _MAX_BINARIES:
+            free = free[np.argsort(np.maximum(np.abs(G), np.abs(H))[free])[:_MAX_BINARIES]]
+        t0 = time.perf_counter()
+        out = self.solver.lpec.solve(
             w,
             p,
-            phase1,
-            kind,
-            n_biactive,
-            (branch_stats, lpec_stats, violation_stats),
-            certificate,
-            t_start,
+            branch_of(mpcc, w, p),
+            1.0,
+            free=free,
+            feasibility=True,
+            time_limit=self.lpec_time_limit(),
         )
+        # (Counted with the branch phase: its time is the BNLP search's.)
+        self.branch.lpecs += 1
+        self.branch.time += time.perf_counter() - t0
+        if out is None:
+            return None
+        w_b, ok = self.bnlp(w + out.d, out.mask)
+        return w_b if ok else None
 
-    def _result(self, w, p, phase1, kind, n_biactive, stats, certificate, t_start):
-        mpcc = self.mpcc
-        branch_stats, lpec_stats, violation_stats = stats
+    def after_phase_one(
+        self, w: np.ndarray, relaxed: list[np.ndarray]
+    ) -> tuple[np.ndarray, InfeasibilityCertificate | None]:
+        """``(w, certificate)`` after a Phase I without a feasible point.
+
+        The violation measure is minimised from Phase I's point, then from its
+        first solved relaxed points (loose relaxations, far from the branch
+        that failed) and its start (``relaxed[-1]``), each while time is left:
+        a point that violates nothing by more than ``constraint_tol`` gives its
+        branch NLP, which ends the search if feasible; if it is not, the point
+        is returned uncertified. Otherwise the certificate of the least violation found is returned
+        (``None`` if no start ended at a certified point).
+        """
+        best: ViolationResult | None = None
+        near: ViolationResult | None = None
+        for start in [w, *relaxed]:
+            built = self.solver.violation_built
+            if self.time_left() <= (0.0 if built else 2.0 * self.solver.build_time):
+                break
+            out = self.minimise_violation(start)
+            if out.certificate is not None:
+                if best is None or out.violation < best.violation:
+                    best = out
+                continue
+            done = self._near_feasible(out)
+            if done is not None:
+                return done, None
+            if self._within_tol(out.w) and (near is None or out.violation < near.violation):
+                near = out
+        if near is not None:
+            # A point that violates nothing by more than constraint_tol refutes
+            # any certificate of the other starts: not infeasible, just not
+            # exactly complementary (its branch NLP failed; degenerate branches).
+            return near.w, None
+        if best is None or best.certificate is None:
+            return w, None
+        return self._dive(best, relaxed[-1])
+
+    def _within_tol(self, w: np.ndarray) -> bool:
+        largest = max(
+            self.mpcc.constraint_violation(w, self.p),
+            self.mpcc.complementarity_residual(w, self.p),
+        )
+        return largest <= self.opts.constraint_tol
+
+    def _near_feasible(self, out: ViolationResult) -> np.ndarray | None:
+        """A feasible point from the measure's uncertified point ``out``, if it gives one."""
+        if not self._within_tol(out.w):
+            return None
+        # Feasible to the NLP's accuracy: its branch NLP makes it exact.
+        w_b, ok = self.bnlp(out.w, out.mask)
+        if ok:
+            return w_b
+        if self.solver.feasible(out.w, self.p):
+            return out.w
+        return None
+
+    def _dive(
+        self, best: ViolationResult, start: np.ndarray
+    ) -> tuple[np.ndarray, InfeasibilityCertificate | None]:
+        """Before the claim of ``best``, the branches depth first from Phase I's start
+        (the measure's minima are local; on NOSBENCH RFB1S every start ends at a
+        positive one while feasible branches exist)."""
+        assert best.certificate is not None
+        search = "not run"
+        if self.time_left() > 0:
+            t0 = time.perf_counter()
+            outcome, w_d, mask_d, nodes = dive(
+                self.mpcc,
+                start,
+                self.p,
+                nlp=self.solver.violation_solvers()[0],
+                deadline=self.deadline,
+                feasible_tol=self.opts.constraint_tol,
+            )
+            self.violation.nlps += nodes
+            self.violation.time += time.perf_counter() - t0
+            search = outcome
+            if outcome == "feasible":
+                w_b, ok = self.bnlp(w_d, mask_d)
+                if ok:
+                    return w_b, None
+                return w_d, None  # feasible to constraint_tol, maybe not exactly complementary
+        return best.w, replace(best.certificate, search=search)
+
+    def minimise_violation(self, w: np.ndarray) -> ViolationResult:
+        """`minimise_violation` from ``w`` within the deadline; its `ViolationResult`."""
+        nlp, lpec = self.solver.violation_solvers()
+        out = minimise_violation(
+            self.mpcc,
+            w,
+            self.p,
+            nlp=nlp,
+            lpec=lpec,
+            deadline=self.deadline,
+            max_lpec=self.opts.infeasibility_lpecs,
+            feasible_tol=self.opts.constraint_tol,
+        )
+        self.violation.nlps += out.nlps
+        self.violation.lpecs += out.lpecs
+        self.violation.iterations += out.iterations
+        self.violation.time += out.nlp_time
+        self.violation.lpec_time += out.lpec_time
+        return out
+
+    def stationarity(self, w: np.ndarray, mask: np.ndarray) -> tuple[str, int]:
+        """``(type, n_biactive)`` from the tightened NLP's multipliers at ``w``."""
+        tol = self.opts.biactive_tol
+        G, H = self.mpcc.complementarity_values(w, self.p)
+        both = (np.abs(G) <= tol) & (np.abs(H) <= tol)
+        if not np.any(both):
+            return "S", 0
+        if self.time_left() <= 0:  # a classification is not worth the overshoot
+            return "unknown", int(np.count_nonzero(both))
+        t0 = time.perf_counter()
+        # Only a classification: within the budget of a step's BNLP (the
+        # tightened NLP of a degenerate point can stall to IPOPT's own limit).
+        branch = self.solver.branch
+        _, status, iterations = branch.solve(
+            w, self.p, mask, both=both, deadline=self.deadline, max_iter=self.opts.step_max_iter
+        )
+        self.branch.nlps += 1
+        self.branch.iterations += iterations
+        self.branch.time += time.perf_counter() - t0
+        nus = branch.side_multipliers(both) if ipopt_succeeded(status) else None
+        kind = "unknown" if nus is None else classify_stationarity(*nus)
+        return kind, int(np.count_nonzero(both))
+
+    def result(
+        self,
+        w: np.ndarray,
+        phase1: MpccResult | None,
+        kind: str,
+        n_biactive: int,
+        certificate: InfeasibilityCertificate | None,
+    ) -> MpccResult:
+        mpcc, p = self.mpcc, self.p
         if phase1 is None:  # started from a given point, no homotopy
-            n_w = mpcc.n_w
             phase1 = MpccResult(
                 w=w,
                 f=math.nan,
                 comp_residual=math.nan,
                 status=Status.SOLVED,
                 message="started from the given point",
-                lam_x=np.zeros(n_w),
+                lam_x=np.zeros(mpcc.n_w),
                 lam_g=np.zeros(int(mpcc.g.numel())),
                 nlp_stats=(),
                 cpu_time=0.0,
             )
         violation = mpcc.constraint_violation(w, p)
         residual = mpcc.complementarity_residual(w, p)
-        solved = violation <= self.options.constraint_tol and residual <= (
-            self.homotopy_options.comp_tol
+        solved = violation <= self.opts.constraint_tol and residual <= (
+            self.solver.homotopy_options.comp_tol
         )
         if solved:
             status = Status.SOLVED
@@ -825,32 +799,23 @@ class ActiveSetSolver:
             message = f"locally infeasible: {certificate.summary()}"
         else:
             status = Status.NOT_CONVERGED if phase1.success else phase1.status
-            if time.perf_counter() >= self._deadline_at:
+            if time.perf_counter() >= self.deadline:
                 status = Status.TIME_LIMIT  # stopped, whatever Phase I's last NLP said
             message = (
                 f"no feasible complementary point: violation {violation:.1e}, "
                 f"complementarity {residual:.1e} ({phase1.message})"
             )
+        b, lp, v = self.branch, self.lpec, self.violation
         phases = (
-            PhaseStats(
-                "homotopy",
-                nlps=phase1.n_nlp,
-                ipopt_iterations=phase1.iterations,
-                time=sum(s.cpu_time for s in phase1.nlp_stats if math.isfinite(s.cpu_time)),
-            ),
-            PhaseStats(
-                "branch",
-                nlps=branch_stats["nlps"],
-                ipopt_iterations=branch_stats["iterations"],
-                time=branch_stats["time"],
-            ),
-            PhaseStats("lpec", lpecs=lpec_stats["lpecs"], time=lpec_stats["time"]),
+            homotopy_phase(phase1.nlp_stats),
+            PhaseStats("branch", nlps=b.nlps, ipopt_iterations=b.iterations, time=b.time),
+            PhaseStats("lpec", lpecs=lp.lpecs, time=lp.time),
             PhaseStats(
                 "infeasibility",
-                nlps=violation_stats["nlps"],
-                lpecs=violation_stats["lpecs"],
-                ipopt_iterations=violation_stats["iterations"],
-                time=violation_stats["nlp_time"] + violation_stats["lpec_time"],
+                nlps=v.nlps,
+                lpecs=v.lpecs,
+                ipopt_iterations=v.iterations,
+                time=v.time + v.lpec_time,
             ),
         )
         return MpccResult(
@@ -862,7 +827,7 @@ class ActiveSetSolver:
             lam_x=phase1.lam_x,
             lam_g=phase1.lam_g,
             nlp_stats=phase1.nlp_stats,
-            cpu_time=time.perf_counter() - t_start,
+            cpu_time=time.perf_counter() - self.t_start,
             constraint_violation=violation,
             stationarity=kind if solved else "unknown",
             n_biactive=n_biactive,

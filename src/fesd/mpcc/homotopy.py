@@ -398,7 +398,6 @@ class HomotopySolver:
         )
 
 
-
 @dataclass(frozen=True)
 class _NlpOutcome:
     """What one IPOPT solve of the relaxed NLP returned."""
