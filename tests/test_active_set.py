@@ -6,13 +6,13 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from fesd.mpcc import active_set
 from fesd.mpcc import (
     METHODS,
     ActiveSetOptions,
     ActiveSetSolver,
     HomotopyOptions,
     Mpcc,
+    active_set,
     classify_stationarity,
     solve,
 )

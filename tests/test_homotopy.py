@@ -34,9 +34,9 @@ def test_a_caller_stops_the_homotopy_by_its_own_rule() -> None:
     solver = HomotopySolver(corner_mpcc(), HomotopyOptions(kappa=0.5))
     full = solver.solve()
     run = solver.iterate()
-    for k, step in enumerate(run):
-        if k == 1:
-            break
+    steps = iter(run)
+    next(steps)
+    step = next(steps)
     stopped = run.result()
     assert stopped.n_nlp == 2 and stopped.status == "not_converged"
     assert stopped.message.startswith("stopped after 2 NLPs")
