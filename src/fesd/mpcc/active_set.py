@@ -39,7 +39,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Sequence
+from collections.abc import Iterator
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -714,7 +714,7 @@ class _Solve:
             self.violation.nlps += nodes
             self.violation.time += time.perf_counter() - t0
             search = outcome
-            if outcome == "feasible":
+            if outcome == "feasible" and w_d is not None and mask_d is not None:
                 w_b, ok = self.bnlp(w_d, mask_d)
                 if ok:
                     return w_b, None
@@ -836,7 +836,7 @@ class _Solve:
         )
 
 
-class _Homotopies(Sequence):
+class _Homotopies:
     """The homotopies of Phase I, each built when first used.
 
     Building one costs a few tenths of a second on a large MPCC (NOSBENCH
@@ -859,6 +859,9 @@ class _Homotopies(Sequence):
         if k not in self._built:
             self._built[k] = HomotopySolver(self._mpcc, self._options[k])
         return self._built[k]
+
+    def __iter__(self) -> Iterator[HomotopySolver]:
+        return (self[k] for k in range(len(self)))
 
 
 def _shares_a_side(mpcc: Mpcc) -> bool:

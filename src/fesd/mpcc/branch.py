@@ -268,9 +268,10 @@ class BranchNlp:
         )
         for supports, anchors, zero in sides:
             for i in np.flatnonzero(zero):
-                if supports[i]:
-                    lbw[supports[i]] = anchors[i][0]
-                    ubw[supports[i]] = anchors[i][0]
+                support, anchor = supports[i], anchors[i]
+                if support and anchor is not None:
+                    lbw[support] = anchor[0]
+                    ubw[support] = anchor[0]
         on = np.concatenate(
             [
                 zero_G[self._G_rows],
@@ -328,12 +329,12 @@ class BranchNlp:
 
         def fixed(support: list[int] | None, anchor: np.ndarray | None) -> bool:
             # The side is zero already: each of its variables held where it vanishes.
-            return bool(support) and all(
-                held.get(j) == v for j, v in zip(support, anchor[0], strict=True)
-            )
+            if not support or anchor is None:
+                return False
+            return all(held.get(j) == v for j, v in zip(support, anchor[0], strict=True))
 
         def hold(support: list[int] | None, anchor: np.ndarray | None) -> None:
-            if support:
+            if support and anchor is not None:
                 held.update(zip(support, anchor[0].tolist(), strict=True))
 
         for i in np.argsort(-np.maximum(G, H), kind="stable"):
@@ -362,11 +363,12 @@ class BranchNlp:
         for name, supports, anchors in sides:
             nu = np.empty(int(np.count_nonzero(both)))
             for k, i in enumerate(np.flatnonzero(both)):
-                if supports[i] is None:
-                    nu[k] = -lam_s[slack_of[(name, i)]]
-                elif len(supports[i]) == 1:
+                support, anchor = supports[i], anchors[i]
+                if support is None or anchor is None:
+                    nu[k] = -lam_s[slack_of[(name, int(i))]]
+                elif len(support) == 1:
                     # The side is c (w - anchor): its multiplier is the bound's over c.
-                    nu[k] = -lam_w[supports[i][0]] / anchors[i][1][0]
+                    nu[k] = -lam_w[support[0]] / anchor[1][0]
                 else:
                     return None
             out.append(nu)
@@ -432,7 +434,7 @@ class BranchNewton:
         self._system = (r, mask)
         self._derivative_fn: NumericFunction | None = None
         # Branches recur from step to step: remember what each one forces to zero.
-        self._forced_zero_cache: dict[bytes, np.ndarray] = {}
+        self._forced_zero_cache: dict[bytes, tuple[np.ndarray, np.ndarray]] = {}
         # Pairs with a side that is not a combination of variables (`branch_key`).
         self._rowed_pairs: np.ndarray | None = None
         self._rhs = np.concatenate([self._eq_rhs, np.zeros(int(r.numel()) - eq.size)])
@@ -454,11 +456,11 @@ class BranchNewton:
         rows: list[ca.SX] = []
         sides = ((mpcc.G, mask), (mpcc.H, 1 - mask))
         for (side, weight), (supports, anchors) in zip(sides, self._zero_support, strict=True):
-            for i, support in enumerate(supports):
-                if support is None:
+            for i, (support, anchor) in enumerate(zip(supports, anchors, strict=True)):
+                if support is None or anchor is None:
                     rows.append(weight[i] * side[i])
                 else:
-                    for j, value in zip(support, anchors[i][0], strict=True):
+                    for j, value in zip(support, anchor[0], strict=True):
                         per_variable.setdefault((j, float(value)), []).append(weight[i])
         # Rows per variable: zero in the Newton system of any branch (the variable
         # is held where its weight is 1, the row vanishes where it is 0).
@@ -535,8 +537,10 @@ class BranchNewton:
         zeros = (mask, 1 - mask)
         # In the order of `_forced_zero`: a later pair's bound value wins.
         for (supports, anchors), zero in zip(self._zero_support, zeros, strict=True):
-            for i, support in enumerate(supports):
-                for j, v in zip(support or [], anchors[i][0] if support else [], strict=True):
+            for i, (support, anchor) in enumerate(zip(supports, anchors, strict=True)):
+                if not support or anchor is None:
+                    continue
+                for j, v in zip(support, anchor[0], strict=True):
                     value[j] = ca.if_else(zero[i], float(v), value[j])
                     forced[j] = ca.fmax(forced[j], zero[i])
         forced_v = ca.vertcat(*forced)
@@ -575,7 +579,8 @@ class BranchNewton:
         # Converged (or not finite): stop without a step; else take it.
         done_k = ca.logic_or(ca.le(res_k, self.tol), ca.logic_not(_finite(res_k)))
         try_fn = ca.Function.if_else("branch_try", keep_fn, step_fn)
-        iter_fn = ca.Function(
+        # (CasADi's stubs type the call's three outputs as one MX.)
+        iter_fn = ca.Function(  # type: ignore[call-overload]
             "branch_iter",
             [w_m, p_m, mk, fr, it, stop],
             try_fn(done_k, w_m, p_m, mk, fr, it, stop),
@@ -665,7 +670,8 @@ class BranchNewton:
         keep_fn = ca.Function("branch_keep", ins, [x_m, it, ca.MX(1)])
         done_k = ca.logic_or(ca.le(res_k, self.tol), ca.logic_not(_finite(res_k)))
         try_fn = ca.Function.if_else("branch_try", keep_fn, step_fn)
-        iter_fn = ca.Function("branch_iter", ins, try_fn(done_k, *ins))
+        # (CasADi's stubs type the call's three outputs as one MX.)
+        iter_fn = ca.Function("branch_iter", ins, try_fn(done_k, *ins))  # type: ignore[call-overload]
         skip_fn = ca.Function.if_else("branch_skip", keep_fn, iter_fn)
         w0_in, p_in = ca.MX.sym("w0", n_w), ca.MX.sym("p", n_p)
         x = w0_in[free.tolist()]
@@ -704,7 +710,9 @@ class BranchNewton:
 
     def _evaluate_symbolic(self, w: ca.SX, p: ca.SX, mask: ca.SX) -> list[ca.SX]:
         """``[r, J, g_ineq, G, H]`` of the branch system at symbols ``w, p, mask``."""
-        return self._branch_fn(w, p, mask)
+        # CasADi's stubs type a call of a function of five outputs as one SX: it
+        # returns the five.
+        return self._branch_fn(w, p, mask)  # type: ignore[return-value]
 
     def solve(
         self,
@@ -849,8 +857,9 @@ class BranchNewton:
         zeros = (mask > 0.5, mask <= 0.5)
         for (supports, anchors), zero in zip(self._zero_support, zeros, strict=True):
             for i in np.flatnonzero(zero):
-                if supports[i]:
-                    out.update(zip(supports[i], anchors[i][0].tolist(), strict=True))
+                support, anchor = supports[i], anchors[i]
+                if support and anchor is not None:
+                    out.update(zip(support, anchor[0].tolist(), strict=True))
         forced = (np.fromiter(out, dtype=int, count=len(out)), np.fromiter(out.values(), float))
         if len(self._forced_zero_cache) < 256:
             self._forced_zero_cache[key] = forced

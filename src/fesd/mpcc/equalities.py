@@ -19,10 +19,15 @@ CasADi then warns ("NLP is overconstrained") and IPOPT may give up
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING, cast
+
 import casadi as ca
 import numpy as np
 
 from fesd.numeric import NumericFunction
+
+if TYPE_CHECKING:
+    import scipy.sparse as sp
 
 __all__ = ["EqualityRank", "excess"]
 
@@ -47,13 +52,14 @@ class EqualityRank:
         self._x, self._p, self._g = x, p, g
         self._fn: NumericFunction | None = None
 
-    def _values(self, x: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def _values(self, x: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, sp.csc_matrix]:
         if self._fn is None:
             outputs = [self._g, ca.jacobian(self._g, self._x)]
             fn = ca.Function("equality_rank", [self._x, self._p], outputs)
             self._fn = NumericFunction(fn, sparse=(1,))
         g, jac = self._fn(x, p)
-        return g, jac
+        # Output 1 is sparse (sparse=(1,)): a SciPy CSC matrix.
+        return g, cast("sp.csc_matrix", jac)
 
     def dependent(
         self,

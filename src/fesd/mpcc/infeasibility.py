@@ -27,6 +27,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass
+from typing import TypedDict
 
 import casadi as ca
 import numpy as np
@@ -368,6 +369,16 @@ class ViolationResult:
     lpec_time: float
 
 
+class _Count(TypedDict):
+    """The work of one `minimise_violation` (fields of `ViolationResult`)."""
+
+    nlps: int
+    lpecs: int
+    iterations: int
+    nlp_time: float
+    lpec_time: float
+
+
 def minimise_violation(
     mpcc: Mpcc,
     w0: np.ndarray,
@@ -404,7 +415,7 @@ def minimise_violation(
     """
     nlp = ViolationNlp(mpcc) if nlp is None else nlp
     lpec = ViolationLpec(mpcc) if lpec is None else lpec
-    count = {"nlps": 0, "lpecs": 0, "iterations": 0, "nlp_time": 0.0, "lpec_time": 0.0}
+    count: _Count = {"nlps": 0, "lpecs": 0, "iterations": 0, "nlp_time": 0.0, "lpec_time": 0.0}
     last_status = "none"
 
     def branch_nlp(w_start: np.ndarray, mask: np.ndarray) -> tuple[np.ndarray, float]:
@@ -480,6 +491,17 @@ def _largest_partial(mpcc: Mpcc, w: np.ndarray, p: np.ndarray, mask: np.ndarray,
     return float(max(rows.max(initial=0.0), fixed.max(initial=0.0), signs.max(initial=0.0)))
 
 
+@dataclass
+class _Node:
+    """A node of `dive`: pair ``k`` is fixed next, from the point ``w`` on the branch
+    ``mask``; ``choices`` its branches left to try (``None``: not ordered yet)."""
+
+    k: int
+    w: np.ndarray
+    mask: np.ndarray
+    choices: list[float] | None = None
+
+
 def dive(
     mpcc: Mpcc,
     w0: np.ndarray,
@@ -512,17 +534,17 @@ def dive(
     nodes = 1
     if _largest_partial(mpcc, w_root, p, mask_root, 0) > feasible_tol:
         return "exhausted", None, None, nodes  # the constraints alone, locally infeasible
-    stack = [[0, w_root, mask_root, None]]
+    stack = [_Node(0, w_root, mask_root)]
     while stack:
         top = stack[-1]
-        k, w_parent, mask, choices = top
+        k, w_parent, mask, choices = top.k, top.w, top.mask, top.choices
         if k == nc:
             return "feasible", w_parent, mask, nodes
         if choices is None:
             G, H = mpcc.complementarity_values(w_parent, p)
             cost_G, cost_H = _pair_costs(G[k : k + 1], H[k : k + 1])
             first = 1.0 if cost_G[0] <= cost_H[0] else 0.0
-            choices = top[3] = [first, 1.0 - first]
+            choices = top.choices = [first, 1.0 - first]
         if not choices:
             stack.pop()  # both branches of pair k pruned: back up
             continue
@@ -541,5 +563,5 @@ def dive(
             nodes += 1
             if _largest_partial(mpcc, w_hard, p, child, nc) <= feasible_tol:
                 w = w_hard
-        stack.append([k + 1, w, child, None])
+        stack.append(_Node(k + 1, w, child))
     return "exhausted", None, None, nodes

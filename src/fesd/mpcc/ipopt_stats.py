@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
+from typing import Any
 
 __all__ = ["IPOPT_SUCCESS", "function_time", "iterations", "succeeded"]
 
@@ -14,7 +15,7 @@ IPOPT_SUCCESS = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 _FUNCTION_TIMERS = ("nlp_f", "nlp_g", "nlp_grad", "nlp_grad_f", "nlp_jac_g", "nlp_hess_l")
 
 
-def iterations(stats: Mapping[str, object]) -> int:
+def iterations(stats: Mapping[str, Any]) -> int:
     """IPOPT iterations of one solve from CasADi's ``stats()``.
 
     CasADi leaves ``iter_count`` unset (arbitrary memory) when IPOPT stops
@@ -27,7 +28,7 @@ def iterations(stats: Mapping[str, object]) -> int:
     return int(stats.get("iter_count", 0))
 
 
-def function_time(stats: Mapping[str, object]) -> float:
+def function_time(stats: Mapping[str, Any]) -> float:
     """Seconds in function and derivative evaluations of one solve."""
     times = [
         float(stats[f"t_wall_{name}"]) for name in _FUNCTION_TIMERS if f"t_wall_{name}" in stats

@@ -204,9 +204,10 @@ def _with_data_pairs_fixed(mpcc: Mpcc, p: np.ndarray, comp_tol: float) -> Mpcc:
     pairs = ((floors[0], supports[1], anchors[1]), (floors[1], supports[0], anchors[0]))
     for floor, other, other_anchor in pairs:
         for i in np.flatnonzero(floor > comp_tol):
-            if other[i]:
+            support, anchor = other[i], other_anchor[i]
+            if support and anchor is not None:
                 # The other side vanishes with its variables at their bounds.
-                lbw[other[i]] = ubw[other[i]] = other_anchor[i][0]
+                lbw[support] = ubw[support] = anchor[0]
                 changed = True
     if not changed:
         return mpcc

@@ -17,6 +17,9 @@ from fesd.mpcc.problem import Mpcc
 
 __all__ = ["bound_anchors", "separable_support", "side_floors", "side_structure"]
 
+#: Per entry of a side: its `separable_support` and its `bound_anchors`.
+SideStructure = tuple[list[list[int] | None], list[np.ndarray | None]]
+
 
 def separable_support(mpcc: Mpcc, side: ca.SX) -> list[list[int] | None]:
     """Per entry of ``side``: its variables if it is data plus a positive combination of
@@ -61,7 +64,7 @@ def side_floors(
     return out[0], out[1]
 
 
-def side_structure(mpcc: Mpcc, side: ca.SX) -> tuple[list, list]:
+def side_structure(mpcc: Mpcc, side: ca.SX) -> SideStructure:
     """`separable_support` and `bound_anchors` of ``side``; for ``mpcc.G`` and
     ``mpcc.H`` computed once per `Mpcc` (relaxations, branch solves and the
     solver's set-up all ask)."""
@@ -71,7 +74,7 @@ def side_structure(mpcc: Mpcc, side: ca.SX) -> tuple[list, list]:
     return mpcc.cached(key, lambda: _structure(mpcc, side))
 
 
-def _structure(mpcc: Mpcc, side: ca.SX) -> tuple[list, list]:
+def _structure(mpcc: Mpcc, side: ca.SX) -> SideStructure:
     n = int(side.numel())
     if n == 0:
         return [], []
