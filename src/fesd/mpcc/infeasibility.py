@@ -410,8 +410,7 @@ def minimise_violation(
     the point (its branch NLP makes it exactly complementary). (A sum of a
     hundred slacks each at IPOPT's tolerance is ~1e-8: no evidence of anything.)
     ``descent_abs``: decreases below it are IPOPT's accuracy, not descent (its
-    ``tol`` 1e-10 leaves each slack of the measure about that far above zero;
-    on NOSBENCH RFB1S the LPEC finds 1.7e-10 below the NLP's 8.7e-5).
+    ``tol`` 1e-10 leaves each slack of the measure about that far above zero).
     """
     nlp = ViolationNlp(mpcc) if nlp is None else nlp
     lpec = ViolationLpec(mpcc) if lpec is None else lpec
