@@ -13,7 +13,7 @@ import sys
 import time
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field, replace
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -330,10 +330,33 @@ class HomotopySolver:
         self,
         w0: np.ndarray | None = None,
         p: np.ndarray | None = None,
-        **kwargs: Any,
+        *,
+        lam_x0: np.ndarray | None = None,
+        lam_g0: np.ndarray | None = None,
+        lbw: np.ndarray | None = None,
+        ubw: np.ndarray | None = None,
+        sigma_0: float | None = None,
+        resume: HomotopyState | None = None,
+        kappa: float | None = None,
+        max_retries: int | None = None,
+        time_limit: float | None = None,
+        run_limit: float | None = None,
     ) -> MpccResult:
         """Run the homotopy to its end: `iterate` (the same arguments) to the last NLP."""
-        run = self.iterate(w0, p, **kwargs)
+        run = self.iterate(
+            w0,
+            p,
+            lam_x0=lam_x0,
+            lam_g0=lam_g0,
+            lbw=lbw,
+            ubw=ubw,
+            sigma_0=sigma_0,
+            resume=resume,
+            kappa=kappa,
+            max_retries=max_retries,
+            time_limit=time_limit,
+            run_limit=run_limit,
+        )
         for _ in run:
             pass
         return run.result()
