@@ -2,11 +2,11 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 
 import numpy as np
 
-from fesd._validate import check_bool, check_choice, check_int, check_number
+from fesd._validate import check_bool, check_choice, check_int, check_number, split_options
 from fesd.discretization.modes import CROSS_COMPLEMENTARITY, STEP_EQUILIBRATION
 from fesd.rk import EXPLICIT_SCHEMES, SCHEMES, ButcherTableau, tableau
 
@@ -214,21 +214,3 @@ def _check_tableau(tab: ButcherTableau, n_stages: int | None) -> None:
             f"n_stages: the tableau {tab.name!r} given as scheme has {tab.n_stages} stages, "
             f"got n_stages={n_stages}; leave n_stages unset (or give {tab.n_stages})"
         )
-
-
-def split_options(kwargs: dict, *classes: type) -> list[dict]:
-    """Route keyword options to the dataclasses that own them.
-
-    Raises ``ValueError`` naming any keyword no class knows, with the valid names.
-    """
-    routed: list[dict] = [{} for _ in classes]
-    names = [{f.name for f in fields(c)} for c in classes]
-    for key, value in kwargs.items():
-        for i, n in enumerate(names):
-            if key in n:
-                routed[i][key] = value
-                break
-        else:
-            valid = sorted(set().union(*names))
-            raise ValueError(f"{key}: unknown option; valid options are {valid}")
-    return routed

@@ -6,14 +6,17 @@ min f(w, p)  s.t.  lbw <= w <= ubw,  lbg <= g(w, p) <= ubg,
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, TypeVar
 
 import casadi as ca
 import numpy as np
 
 from fesd._validate import as_vector
 from fesd.numeric import NumericFunction
+
+_T = TypeVar("_T")
 
 if TYPE_CHECKING:
     from pathlib import Path
@@ -87,11 +90,18 @@ class Mpcc:
     def n_comp(self) -> int:
         return int(self.G.numel())
 
+    def cached(self, key: str, build: Callable[[], _T]) -> _T:
+        """What ``build()`` returns, built on the first call with ``key`` and kept with
+        this MPCC (its functions and structure, asked for by many solvers)."""
+        if key not in self._functions:
+            self._functions[key] = build()
+        return self._functions[key]
+
     def _function(self, key: str, outputs: list[ca.SX]) -> NumericFunction:
         # Built on first use and cached: evaluation helpers are called every step.
-        if key not in self._functions:
-            self._functions[key] = NumericFunction(ca.Function(key, [self.w, self.p], outputs))
-        return self._functions[key]
+        return self.cached(
+            key, lambda: NumericFunction(ca.Function(key, [self.w, self.p], outputs))
+        )
 
     def complementarity_values(self, w: np.ndarray, p: np.ndarray | None = None):
         """``(G(w, p), H(w, p))`` as arrays."""
@@ -244,13 +254,13 @@ def example_mpcc() -> Mpcc:
         p=a,
         f=(x - 1) ** 2 + (y - a) ** 2,
         g=x + y,
-        lbg=-np.inf,
-        ubg=3.0,
+        lbg=np.array([-np.inf]),
+        ubg=np.array([3.0]),
         G=x,
         H=y,
-        lbw=0.0,
-        ubw=10.0,
-        w0=[0.5, 0.5],
-        p0=[2.0],
+        lbw=np.zeros(2),
+        ubw=np.full(2, 10.0),
+        w0=np.array([0.5, 0.5]),
+        p0=np.array([2.0]),
         name="example",
     )
