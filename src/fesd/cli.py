@@ -846,7 +846,8 @@ def _run_mpcc(args: argparse.Namespace) -> int:
     if args.file is not None and args.example:
         raise ValueError(f"--example: solves a built-in problem, not '{args.file}'; give one")
 
-    options: dict[str, float] = {}
+    # Any: mypy would match float values against solve's w0 and p.
+    options: dict[str, Any] = {}
     if args.time_limit is not None:
         if not args.time_limit > 0:
             raise ValueError(f"--time-limit: expected a positive number, got {args.time_limit}")
@@ -859,7 +860,7 @@ def _run_mpcc(args: argparse.Namespace) -> int:
     with _exit_on_ctrl_c("mpcc"), _solver_output_to_stderr():
         result = solve(mpcc, args.method, **options)
     wall = time.perf_counter() - start
-    phases = [
+    phases: list[dict[str, Any]] = [
         {
             "name": ph.name,
             "nlps": int(ph.nlps),

@@ -7,6 +7,7 @@ and ``import fesd`` stays fast.
 """
 
 import importlib
+from typing import TYPE_CHECKING
 
 from fesd.mpcc.branch import (
     BranchDerivative,
@@ -70,6 +71,11 @@ __all__ = [
     "separable_support",
     "side_floors",
 ]
+
+if TYPE_CHECKING:  # the names below, as type checkers see them
+    from fesd.mpcc.active_set import ActiveSetOptions, ActiveSetSolver, classify_stationarity
+    from fesd.mpcc.infeasibility import InfeasibilityCertificate, minimise_violation
+    from fesd.mpcc.methods import DEFAULT_METHOD, METHODS, MpccSolver, solve
 
 #: Names loaded on first access (PEP 562), by the submodule that defines them.
 _LAZY = {

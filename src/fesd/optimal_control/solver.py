@@ -418,7 +418,7 @@ class OcpSolver:
         equal = np.array([sets[a] == sets[b] for a, b, _ in self.tr.step_equilibration], dtype=bool)
         exit_on = [
             np.isin(
-                np.arange(int(end.numel())),
+                np.arange(int(ca.SX(end).numel())),
                 sorted(self.tr.reformulation.pure_exits(sets[a], sets[b])),
             )
             for a, b, end in self.tr.exits
