@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import replace
 
 import casadi as ca
@@ -14,7 +15,7 @@ from fesd.discretization import (
 )
 from fesd.model import FilippovModel
 from fesd.mpcc import HomotopyOptions
-from fesd.progress import ProgressArg, reporter
+from fesd.progress import Progress, ProgressArg, reporter
 from fesd.reformulation import ReformulationFactory, StewartReformulation
 from fesd.results import SimResult
 from fesd.simulation import batch
@@ -56,6 +57,11 @@ def _check_inputs(
         )
     p_arr = np.zeros(0) if p is None else as_vector(p, model.n_p, names[2])
     return x0, u_arr, p_arr
+
+
+def _check_sensitivities(sensitivities: object) -> None:
+    if not isinstance(sensitivities, bool):
+        raise ValueError(f"sensitivities: expected True or False, got {sensitivities!r}")
 
 
 def _names(symbols: ca.SX) -> list[str]:
@@ -138,9 +144,9 @@ def simulate(
     if not isinstance(model, FilippovModel):
         raise ValueError(f"model: expected a FilippovModel, got {type(model).__name__}")
     n_steps = _check_horizon(t_final, n_steps)
-    x0, u_arr, p_arr = _check_inputs(model, n_steps, x0, u, p)
-    if not isinstance(sensitivities, bool):
-        raise ValueError(f"sensitivities: expected True or False, got {sensitivities!r}")
+    # The inputs are checked before the build: a wrong x0 costs no build time.
+    inputs = _check_inputs(model, n_steps, x0, u, p)
+    _check_sensitivities(sensitivities)
     report = reporter(progress)
     sim = Simulator(
         model,
@@ -152,8 +158,7 @@ def simulate(
         reformulation=reformulation,
         **options,
     )
-    chain = StepChain(sim.problem) if sensitivities else None
-    return run_steps(sim.problem, x0, u_arr, p_arr, sim.build_time, report, chain)
+    return sim._run_checked(*inputs, report, sensitivities)
 
 
 class Simulator:
@@ -243,11 +248,21 @@ class Simulator:
         -------
         SimResult
         """
-        x0, u_arr, p_arr = _check_inputs(self.model, self.n_steps, x0, u, p)
-        if not isinstance(sensitivities, bool):
-            raise ValueError(f"sensitivities: expected True or False, got {sensitivities!r}")
+        inputs = _check_inputs(self.model, self.n_steps, x0, u, p)
+        _check_sensitivities(sensitivities)
+        return self._run_checked(*inputs, reporter(progress), sensitivities)
+
+    def _run_checked(
+        self,
+        x0: np.ndarray,
+        u: np.ndarray,
+        p: np.ndarray,
+        report: Callable[[Progress], object] | None,
+        sensitivities: bool,
+    ) -> SimResult:
+        """`run` once its inputs are checked (`simulate` checks them before the build)."""
         chain = StepChain(self.problem) if sensitivities else None
-        return run_steps(self.problem, x0, u_arr, p_arr, self.build_time, reporter(progress), chain)
+        return run_steps(self.problem, x0, u, p, self.build_time, report, chain)
 
     def run_batch(
         self,
