@@ -155,7 +155,7 @@ def stewart_anitescu_ocp(method: str = "fesd", **options) -> Ocp:
     Parameters
     ----------
     method : str
-        One of `fesd.ocp.METHODS`.
+        One of `fesd.optimal_control.METHODS`.
     **options
         ``n_intervals`` (default 1) and any `Ocp` option; defaults
         ``scheme="gauss_legendre"``, ``n_stages=2``, ``n_elements=25``.
@@ -347,7 +347,7 @@ def sliding_mode_ocp(method: str = "fesd", **options) -> Ocp:
     Parameters
     ----------
     method : str
-        One of `fesd.ocp.METHODS`.
+        One of `fesd.optimal_control.METHODS`.
     **options
         ``n_intervals`` and any `Ocp` option; defaults ``n_intervals=6``,
         ``scheme="radau_iia"``, ``n_stages=3``, ``n_elements=2``.
