@@ -49,7 +49,14 @@ from fesd._validate import check_fraction, check_int, check_positive
 from fesd.mpcc._quiet import quiet_stdout as _quiet_stdout
 from fesd.mpcc.branch import BranchNlp, branch_of
 from fesd.mpcc.homotopy import HomotopyOptions, HomotopySolver, MpccResult, PhaseStats
-from fesd.mpcc.infeasibility import ViolationLpec, ViolationNlp, dive, minimise_violation
+from fesd.mpcc.infeasibility import (
+    BOUND_SHARE,
+    ToleranceBranchNlp,
+    ViolationLpec,
+    ViolationNlp,
+    dive,
+    minimise_violation,
+)
 from fesd.mpcc.problem import Mpcc
 from fesd.mpcc.relaxations import RELAXATIONS, grouped_pairs
 from fesd.numeric import NumericFunction
@@ -323,6 +330,9 @@ class ActiveSetSolver:
                 w_b, ok = self._bnlp(out.w, p, out.mask, branch_stats)
                 if ok:
                     return w_b, None
+                w_b = self._tolerance_branch(out.w, p, out.mask, branch_stats)
+                if w_b is not None:
+                    return w_b, None
                 if self._feasible(out.w, p):
                     return out.w, None
                 if near is None or out.violation < near.violation:
@@ -355,18 +365,20 @@ class ActiveSetSolver:
                 w_b, ok = self._bnlp(w_d, p, mask_d, branch_stats)
                 if ok:
                     return w_b, None
-                return w_d, None  # feasible to constraint_tol, maybe not exactly complementary
+                w_b = self._tolerance_branch(w_d, p, mask_d, branch_stats)
+                # (Else feasible to constraint_tol, maybe not exactly complementary.)
+                return (w_d if w_b is None else w_b), None
         return best.w, replace(best.certificate, search=search)
 
     def _minimise_violation(self, w: np.ndarray, p: np.ndarray, stats: dict):
         """`minimise_violation` from ``w`` within the deadline; its `ViolationResult`."""
         if self._violation is None:
             h = self.homotopy_options
-            nlp = ViolationNlp(
-                self.mpcc,
-                {"max_iter": h.max_iter, "max_cpu_time": h.max_cpu_time, **_NEAR_START},
-            )
-            self._violation = (nlp, ViolationLpec(self.mpcc))
+            # The box within the tolerance a solved point is judged by.
+            bound_tol = BOUND_SHARE * self.options.constraint_tol
+            ipopt = {"max_iter": h.max_iter, "max_cpu_time": h.max_cpu_time, **_NEAR_START}
+            nlp = ViolationNlp(self.mpcc, ipopt, bound_tol=bound_tol)
+            self._violation = (nlp, ViolationLpec(self.mpcc, bound_tol=bound_tol))
         nlp, lpec = self._violation
         out = minimise_violation(
             self.mpcc,
@@ -384,6 +396,27 @@ class ActiveSetSolver:
         stats["nlp_time"] += out.nlp_time
         stats["lpec_time"] += out.lpec_time
         return out
+
+    def _tolerance_branch(self, w, p, mask, stats) -> np.ndarray | None:
+        """The objective's minimum on the branch ``mask`` from ``w``, feasible within
+        the bound tolerance (`ToleranceBranchNlp`), where the exact branch NLP failed."""
+        if self._time_left() <= 0:
+            return None
+        if self._tolerance is None:
+            h = self.homotopy_options
+            ipopt = {"max_iter": h.max_iter, "max_cpu_time": h.max_cpu_time, **_NEAR_START}
+            bound_tol = BOUND_SHARE * self.options.constraint_tol
+            self._tolerance = ToleranceBranchNlp(self.mpcc, ipopt, bound_tol=bound_tol)
+        t0 = time.perf_counter()
+        out = self._tolerance.solve(w, p, mask, deadline=self._deadline_at)
+        stats["time"] += time.perf_counter() - t0
+        if out is None:
+            return None
+        stats["nlps"] += 1
+        stats["iterations"] += out[2]
+        return out[0] if self._feasible(out[0], p) else None
+
+    _tolerance: ToleranceBranchNlp | None = None
 
     #: ``time.perf_counter()`` at which the running `solve` must stop.
     _deadline_at: float = math.inf

@@ -1,6 +1,6 @@
 """Local infeasibility of an MPCC: a stationary point of its l1 violation, certified by an LPEC.
 
-The measure, over the box ``lbw <= w <= ubw``,
+The measure, over the box ``lbw - bound_tol <= w <= ubw + bound_tol``,
 
     psi(w) = sum_j [(lbg_j - g_j)_+ + (g_j - ubg_j)_+]
              + sum_i min(|G_i| + (-H_i)_+, |H_i| + (-G_i)_+),
@@ -20,6 +20,16 @@ B-stationary point of the measure, and with ``psi(w) > 0`` the MPCC has no
 feasible point near it (it is *locally* infeasible; a feasible point may
 exist elsewhere). A descent names a branch; its NLP starts from ``w + d``,
 as Phase II of the active-set method does for the objective.
+
+The box is widened by ``bound_tol`` because a solved point is judged with
+a tolerance on the bounds too (`fesd.mpcc.Mpcc.constraint_violation`, the
+caller's ``constraint_tol``): a point that violates a bound by less is
+feasible, and a claim made over the exact box alone would be refuted by it.
+On NOSBENCH RFB1S a side ``lambda00 + lambda_1 + lambda_2`` with the data
+``lambda00 = 2.4e-9`` vanishes only with the multipliers 1.2e-9 below
+their bounds; over the exact box the least violation is 8.7e-5.
+`ToleranceBranchNlp` then minimises the objective on the branch found,
+the box widened only for the variables that needed it.
 """
 
 from __future__ import annotations
@@ -37,10 +47,13 @@ from fesd.mpcc import ipopt_stats
 from fesd.mpcc._quiet import quiet_stdout
 from fesd.mpcc.deadline import Deadline
 from fesd.mpcc.problem import Mpcc
+from fesd.mpcc.sides import BOUND_SHARE, bound_anchors, separable_support, side_floors
 from fesd.numeric import NumericFunction
 
 __all__ = [
+    "BOUND_SHARE",
     "InfeasibilityCertificate",
+    "ToleranceBranchNlp",
     "ViolationLpec",
     "ViolationNlp",
     "ViolationResult",
@@ -71,7 +84,8 @@ class InfeasibilityCertificate:
     search of the branches (`dive`) that followed: ``"exhausted"`` (every
     branch pruned by its violation NLP: no feasible branch was found from the
     start), ``"budget"`` (stopped by its node budget or the deadline) or
-    ``"not run"``.
+    ``"not run"``. ``bound_tol``: the box of the measure was ``lbw - bound_tol
+    <= w <= ubw + bound_tol`` (no point within it is feasible nearby).
     """
 
     violation: float
@@ -85,6 +99,7 @@ class InfeasibilityCertificate:
     lpecs: int
     nlp_status: str
     search: str = "not run"
+    bound_tol: float = 0.0
 
     @property
     def stationary(self) -> bool:
@@ -95,7 +110,7 @@ class InfeasibilityCertificate:
             f"l1 violation {self.violation:.3e} (largest {self.max_violation:.1e}) at a "
             f"stationary point of the measure: the LPEC over ||d||_inf <= {self.rho:.0e} "
             f"({self.n_tied} tied pairs) finds no decrease, bound {self.lpec_bound:.6e}; "
-            f"branch search: {self.search}"
+            f"branch search: {self.search}; bounds within {self.bound_tol:.0e}"
         )
 
 
@@ -122,12 +137,20 @@ class ViolationNlp:
 
     ``lbg <= g + e_lo - e_hi <= ubg``, ``G + eG_p - eG_n`` in ``[0, 0]`` where
     ``G_i`` is the zero side and ``>= 0`` where not (``eG_n`` then fixed to
-    zero; likewise ``H``), objective the sum of the slacks. Built once; a
-    branch is a change of bounds.
+    zero; likewise ``H``), objective the sum of the slacks, over the box
+    ``lbw - bound_tol <= w <= ubw + bound_tol`` (module docstring). Built
+    once; a branch is a change of bounds.
     """
 
-    def __init__(self, mpcc: Mpcc, ipopt_options: dict | None = None) -> None:
+    def __init__(
+        self, mpcc: Mpcc, ipopt_options: dict | None = None, *, bound_tol: float = 0.0
+    ) -> None:
+        if not (math.isfinite(bound_tol) and bound_tol >= 0.0):
+            raise ValueError(f"bound_tol must be a finite number >= 0, got {bound_tol!r}")
         self.mpcc = mpcc
+        self.bound_tol = float(bound_tol)
+        #: The measure's box: the bounds widened by ``bound_tol``.
+        self.lbw, self.ubw = mpcc.lbw - self.bound_tol, mpcc.ubw + self.bound_tol
         m, nc = int(mpcc.g.numel()), mpcc.n_comp
         self._m, self._nc = m, nc
         e = ca.SX.sym("e", 2 * m + 4 * nc)
@@ -178,7 +201,7 @@ class ViolationNlp:
         """
         mpcc, nc = self.mpcc, self._nc
         self._deadline.until(deadline, max_iter)
-        w0 = np.clip(np.asarray(w0, dtype=float), mpcc.lbw, mpcc.ubw)
+        w0 = np.clip(np.asarray(w0, dtype=float), self.lbw, self.ubw)
         free = np.zeros(nc, dtype=bool) if free is None else np.asarray(free, dtype=bool)
         zero_G = (mask > 0.5) & ~free
         zero_H = (mask <= 0.5) & ~free
@@ -212,8 +235,8 @@ class ViolationNlp:
         sol = self._solver(
             x0=np.concatenate([w0, e0]),
             p=p,
-            lbx=np.concatenate([mpcc.lbw, np.zeros(e0.size)]),
-            ubx=np.concatenate([mpcc.ubw, ub_e]),
+            lbx=np.concatenate([self.lbw, np.zeros(e0.size)]),
+            ubx=np.concatenate([self.ubw, ub_e]),
             lbg=np.concatenate([mpcc.lbg, np.zeros(2 * nc)]),
             ubg=np.concatenate([mpcc.ubg, ub_side]),
         )
@@ -222,11 +245,140 @@ class ViolationNlp:
         return w, str(st.get("return_status", "unknown")), ipopt_stats.iterations(st)
 
 
-class ViolationLpec:
-    """The LPEC of ``psi`` at a point (module docstring), a MILP solved by HiGHS."""
+class ToleranceBranchNlp:
+    """``min f`` on one branch, the bounds widened by ``bound_tol`` only where needed.
 
-    def __init__(self, mpcc: Mpcc) -> None:
+    For a point that is feasible only within the bound tolerance (module
+    docstring), found by the measure: the branch NLP of `fesd.mpcc.branch`
+    keeps the bounds exact, and there a zero side whose least value over the
+    bounds is positive (RFB1S: 2.4e-9) cannot vanish. Here such a side (a
+    positive combination of distances of its variables to bounds, whose
+    floor ``c`` is at most ``bound_tol`` times the sum of its coefficients'
+    magnitudes) is an equation, and its variables may pass their bounds by
+    ``bound_tol``; so may every variable that the start ``w0`` has outside
+    its bounds. The other zero sides of that kind (floor zero) fix their
+    variables through their bounds; other zero sides are equations; a
+    nonzero side keeps ``>= 0`` (no row where its sign follows from exact
+    bounds). Built once; a branch is a change of bounds.
+    """
+
+    def __init__(self, mpcc: Mpcc, ipopt_options: dict | None = None, *, bound_tol: float) -> None:
+        if not (math.isfinite(bound_tol) and bound_tol >= 0.0):
+            raise ValueError(f"bound_tol must be a finite number >= 0, got {bound_tol!r}")
         self.mpcc = mpcc
+        self.bound_tol = float(bound_tol)
+        self._anchors = (bound_anchors(mpcc, mpcc.G), bound_anchors(mpcc, mpcc.H))
+        self._supports = tuple(
+            [None if s is None else np.asarray(s, dtype=int) for s in separable_support(mpcc, x)]
+            for x in (mpcc.G, mpcc.H)
+        )
+        ipopt = {
+            "print_level": 0,
+            "sb": "yes",
+            "bound_relax_factor": 0.0,
+            "tol": 1e-10,
+            **(ipopt_options or {}),
+        }
+        m, nc = int(mpcc.g.numel()), mpcc.n_comp
+        self._m = m
+        self._deadline = Deadline("tolerance_deadline", mpcc.n_w, m + 2 * nc, mpcc.n_p)
+        self._solver = ca.nlpsol(
+            "tolerance_branch_nlp",
+            "ipopt",
+            {"x": mpcc.w, "p": mpcc.p, "f": mpcc.f, "g": ca.vertcat(mpcc.g, mpcc.G, mpcc.H)},
+            {
+                "print_time": False,
+                "error_on_fail": False,
+                "iteration_callback": self._deadline,
+                "ipopt": ipopt,
+            },
+        )
+
+    def bounds(
+        self, w0: np.ndarray, p: np.ndarray, mask: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None:
+        """``(lbw, ubw, lb_sides, ub_sides)`` of the branch ``mask`` (1 where ``G_i`` is
+        zero) from ``w0``; ``None`` if a zero side cannot vanish within ``bound_tol``."""
+        mpcc, tol, nc = self.mpcc, self.bound_tol, self.mpcc.n_comp
+        w0 = np.asarray(w0, dtype=float)
+        lbw = np.where(w0 < mpcc.lbw, mpcc.lbw - tol, mpcc.lbw)
+        ubw = np.where(w0 > mpcc.ubw, mpcc.ubw + tol, mpcc.ubw)
+        floors = side_floors(mpcc, self._anchors, p)
+        zeros = (mask > 0.5, mask <= 0.5)
+        # Side rows: an equation where zero, ">= 0" where not; free where the
+        # bounds do it (set below).
+        lo = np.zeros(2 * nc)
+        hi = np.where(np.concatenate(zeros), 0.0, np.inf)
+        fixes, separable = [], []
+        for s in range(2):
+            for i in range(nc):
+                a, row = self._anchors[s][i], s * nc + i
+                if a is None:
+                    continue  # not separable: the row as set
+                if a.shape[1] == 0:
+                    lo[row], hi[row] = -np.inf, np.inf  # data: nothing can change it
+                    continue
+                cols = self._supports[s][i]
+                if not zeros[s][i]:
+                    separable.append((row, cols))
+                    continue
+                values, coef = a
+                if floors[s][i] > tol * float(np.abs(coef).sum()):
+                    return None  # cannot vanish even with the bounds widened
+                if floors[s][i] <= 0.0:
+                    fixes.append((cols, values))
+                    lo[row], hi[row] = -np.inf, np.inf
+                else:
+                    # An equation; its variables may pass the bound each is
+                    # least at (the lower one where its coefficient is positive).
+                    down, up = cols[coef > 0], cols[coef < 0]
+                    lbw[down] = mpcc.lbw[down] - tol
+                    ubw[up] = mpcc.ubw[up] + tol
+        for cols, values in fixes:
+            lbw[cols] = ubw[cols] = values
+        widened = (lbw < mpcc.lbw) | (ubw > mpcc.ubw)
+        for row, cols in separable:
+            if not widened[cols].any():
+                lo[row], hi[row] = -np.inf, np.inf  # its sign follows from exact bounds
+        return lbw, ubw, lo, hi
+
+    def solve(
+        self,
+        w0: np.ndarray,
+        p: np.ndarray,
+        mask: np.ndarray,
+        *,
+        deadline: float = math.inf,
+        max_iter: int | None = None,
+    ) -> tuple[np.ndarray, str, int] | None:
+        """Minimise ``f`` on the branch ``mask`` from ``w0``: ``(w, ipopt_status,
+        iterations)``, or ``None`` where a zero side cannot vanish within ``bound_tol``."""
+        box = self.bounds(w0, p, mask)
+        if box is None:
+            return None
+        lbw, ubw, lb_sides, ub_sides = box
+        mpcc = self.mpcc
+        self._deadline.until(deadline, max_iter)
+        sol = self._solver(
+            x0=np.clip(np.asarray(w0, dtype=float), lbw, ubw),
+            p=p,
+            lbx=lbw,
+            ubx=ubw,
+            lbg=np.concatenate([mpcc.lbg, lb_sides]),
+            ubg=np.concatenate([mpcc.ubg, ub_sides]),
+        )
+        st = self._solver.stats()
+        w = np.asarray(sol["x"], dtype=float).ravel()
+        return w, str(st.get("return_status", "unknown")), ipopt_stats.iterations(st)
+
+
+class ViolationLpec:
+    """The LPEC of ``psi`` at a point (module docstring), a MILP solved by HiGHS, over
+    the box widened by ``bound_tol`` (as `ViolationNlp`'s)."""
+
+    def __init__(self, mpcc: Mpcc, *, bound_tol: float = 0.0) -> None:
+        self.mpcc = mpcc
+        self.lbw, self.ubw = mpcc.lbw - bound_tol, mpcc.ubw + bound_tol
         w, p = mpcc.w, mpcc.p
         self._linearisation = NumericFunction(
             ca.Function(
@@ -317,9 +469,9 @@ class ViolationLpec:
             lo.append(np.full(nb, -np.inf))
             hi.append(MH - H[free])
         c = np.concatenate([np.zeros(n + nb), np.ones(n_x - n - nb)])
-        lb = np.concatenate([np.maximum(mpcc.lbw - w, -rho), np.zeros(n_x - n)])
+        lb = np.concatenate([np.maximum(self.lbw - w, -rho), np.zeros(n_x - n)])
         ub = np.concatenate(
-            [np.minimum(mpcc.ubw - w, rho), np.ones(nb), np.full(n_x - n - nb, np.inf)]
+            [np.minimum(self.ubw - w, rho), np.ones(nb), np.full(n_x - n - nb, np.inf)]
         )
         lb, ub = np.minimum(lb, ub), np.maximum(lb, ub)
         integrality = np.concatenate([np.zeros(n), np.ones(nb), np.zeros(n_x - n - nb)])
@@ -383,6 +535,7 @@ def minimise_violation(
     descent_abs: float = 1e-9,
     zero_tol: float = 1e-9,
     feasible_tol: float = 0.0,
+    bound_tol: float = 0.0,
     max_iter: int | None = None,
 ) -> ViolationResult:
     """Decrease the l1 violation ``psi`` from ``w0`` by branch NLPs and LPECs (module docstring).
@@ -398,12 +551,14 @@ def minimise_violation(
     feasible point up to the NLP's accuracy: no certificate, the caller takes
     the point (its branch NLP makes it exactly complementary). (A sum of a
     hundred slacks each at IPOPT's tolerance is ~1e-8: no evidence of anything.)
+    ``bound_tol``: the box of ``nlp`` and ``lpec`` where they are built here
+    (module docstring); given ones keep theirs, which the certificate names.
     ``descent_abs``: decreases below it are IPOPT's accuracy, not descent (its
     ``tol`` 1e-10 leaves each slack of the measure about that far above zero;
     on NOSBENCH RFB1S the LPEC finds 1.7e-10 below the NLP's 8.7e-5).
     """
-    nlp = ViolationNlp(mpcc) if nlp is None else nlp
-    lpec = ViolationLpec(mpcc) if lpec is None else lpec
+    nlp = ViolationNlp(mpcc, bound_tol=bound_tol) if nlp is None else nlp
+    lpec = ViolationLpec(mpcc, bound_tol=nlp.bound_tol) if lpec is None else lpec
     count = {"nlps": 0, "lpecs": 0, "iterations": 0, "nlp_time": 0.0, "lpec_time": 0.0}
     last_status = "none"
 
@@ -418,7 +573,7 @@ def minimise_violation(
         count["nlp_time"] += time.perf_counter() - t0
         return w, l1_violation(mpcc, w, p)[0]
 
-    w = np.clip(np.asarray(w0, dtype=float), mpcc.lbw, mpcc.ubw)
+    w = np.clip(np.asarray(w0, dtype=float), nlp.lbw, nlp.ubw)
     psi, mask, _ = l1_violation(mpcc, w, p)
     w_b, psi_b = branch_nlp(w, mask)
     if psi_b <= psi:  # IPOPT may end worse than it started (stopped early)
@@ -457,6 +612,7 @@ def minimise_violation(
                 nlps=count["nlps"],
                 lpecs=count["lpecs"],
                 nlp_status=last_status,
+                bound_tol=nlp.bound_tol,
             )
             break
         if time.perf_counter() >= deadline:
@@ -496,17 +652,18 @@ def dive(
     its parent's point first) and leaves the others ``G, H >= 0`` only; its
     violation NLP starts from the parent's point. A node with a violation
     above ``feasible_tol`` is pruned (up to the local nature of the NLP, no
-    feasible branch lies below it). ``outcome``: ``"feasible"`` (a leaf within
-    ``feasible_tol``, its point and branch), ``"exhausted"`` (every branch
-    pruned) or ``"budget"`` (``max_nodes`` NLPs, default ``4 n_comp + 8``, or
-    the deadline reached first).
+    feasible branch lies below it); the box is ``nlp``'s (its ``bound_tol``).
+    ``outcome``: ``"feasible"`` (a leaf within ``feasible_tol``, its point and
+    branch), ``"exhausted"`` (every branch pruned) or ``"budget"``
+    (``max_nodes`` NLPs, default ``4 n_comp + 8``, or the deadline reached
+    first).
     """
     nc = mpcc.n_comp
     max_nodes = 4 * nc + 8 if max_nodes is None else max_nodes
     nodes = 0
     # Stack of [k, point, mask, choices left]: pair k is fixed next, from point.
     # The root: every pair free (only the signs), its point the children's start.
-    w_root = np.clip(np.asarray(w0, dtype=float), mpcc.lbw, mpcc.ubw)
+    w_root = np.clip(np.asarray(w0, dtype=float), nlp.lbw, nlp.ubw)
     mask_root = l1_violation(mpcc, w_root, p)[1]
     w_root, _, _ = nlp.solve(w_root, p, mask_root, deadline=deadline, free=np.ones(nc, bool))
     nodes = 1

@@ -20,7 +20,7 @@ from fesd.mpcc.active_set import ActiveSetOptions, ActiveSetSolver
 from fesd.mpcc.homotopy import HomotopyOptions, HomotopySolver, MpccResult, PhaseStats
 from fesd.mpcc.problem import Mpcc
 from fesd.mpcc.relaxations import RELAXATIONS
-from fesd.mpcc.sides import bound_anchors, separable_support, side_floors
+from fesd.mpcc.sides import BOUND_SHARE, bound_anchors, separable_support, side_floors, side_reach
 from fesd.status import Status
 
 __all__ = ["DEFAULT_METHOD", "METHODS", "solve"]
@@ -87,7 +87,9 @@ def solve(
     relaxation = options.pop("relaxation", "scholtes") if method == "active_set" else method
     parts = _split(method, options)
     homotopy = HomotopyOptions(relaxation=relaxation, **parts[0])
-    mpcc = _with_data_pairs_fixed(mpcc, mpcc.p0 if p is None else p, homotopy.comp_tol)
+    tol = ActiveSetOptions(**parts[1]).constraint_tol if method == "active_set" else None
+    bound_tol = BOUND_SHARE * (_CONSTRAINT_TOL if tol is None else tol)
+    mpcc = _with_data_pairs_fixed(mpcc, mpcc.p0 if p is None else p, homotopy.comp_tol, bound_tol)
 
     def remaining() -> float:
         # The time limit bounds the whole call, building the NLPs included.
@@ -101,13 +103,17 @@ def solve(
     return _checked(mpcc, result, homotopy, p)
 
 
-def _with_data_pairs_fixed(mpcc: Mpcc, p: np.ndarray, comp_tol: float) -> Mpcc:
+def _with_data_pairs_fixed(
+    mpcc: Mpcc, p: np.ndarray, comp_tol: float, bound_tol: float = 0.0
+) -> Mpcc:
     """``mpcc`` with the other side fixed to zero wherever a side cannot come near zero.
 
     A side of data only is a number at ``p``, and one of data plus a positive
     combination of nonnegative variables is at least its floor (`side_floors`:
     the value at the variables' lower bounds). Where that floor is above
-    ``comp_tol`` the pair holds only with the other side zero. A relaxation
+    ``comp_tol``, even with the variables ``bound_tol`` past their bounds (as a
+    solved point may be; `side_reach`), the pair holds only with the other
+    side zero. A relaxation
     sees that only once ``sigma`` falls below the product (never, for a floor
     of 1e-9), so fix it up front where the other side is a nonnegative
     combination of variables: through their bounds.
@@ -117,6 +123,8 @@ def _with_data_pairs_fixed(mpcc: Mpcc, p: np.ndarray, comp_tol: float) -> Mpcc:
     supports = (separable_support(mpcc, mpcc.G), separable_support(mpcc, mpcc.H))
     anchors = (bound_anchors(mpcc, mpcc.G), bound_anchors(mpcc, mpcc.H))
     floors = side_floors(mpcc, anchors, p)
+    # (NOSBENCH RFB1S: floor 2.4e-9, zero with the multipliers 1.2e-9 below 0.)
+    floors = tuple(f - side_reach(a, bound_tol) for f, a in zip(floors, anchors, strict=True))
     lbw, ubw = mpcc.lbw.copy(), mpcc.ubw.copy()
     changed = False
     pairs = ((floors[0], supports[1], anchors[1]), (floors[1], supports[0], anchors[0]))

@@ -15,7 +15,13 @@ import numpy as np
 
 from fesd.mpcc.problem import Mpcc
 
-__all__ = ["bound_anchors", "separable_support", "side_floors"]
+__all__ = ["BOUND_SHARE", "bound_anchors", "separable_support", "side_floors", "side_reach"]
+
+#: The share of a caller's constraint tolerance (which a solved point's bounds are
+#: judged with) that variables may pass their bounds by where a side must vanish
+#: (`side_reach`, `fesd.mpcc.infeasibility`): the rest absorbs the rounding of the
+#: widened bounds (``2e-16 |lbw|``) and the NLPs' own residuals.
+BOUND_SHARE = 0.9
 
 
 def separable_support(mpcc: Mpcc, side: ca.SX) -> list[list[int] | None]:
@@ -59,6 +65,13 @@ def side_floors(
                 floor[i] = offset[i] + float(a[1] @ a[0])
         out.append(floor)
     return out[0], out[1]
+
+
+def side_reach(anchors: list[np.ndarray | None], bound_tol: float) -> np.ndarray:
+    """Per entry with `bound_anchors` ``anchors``: how far below its floor the side gets
+    with its variables up to ``bound_tol`` past their bounds, ``bound_tol sum_j |a_j|``
+    (0 where it is data or not separable)."""
+    return np.array([0.0 if a is None else bound_tol * float(np.abs(a[1]).sum()) for a in anchors])
 
 
 def _separable(mpcc: Mpcc, side: ca.SX) -> tuple[list, list]:
