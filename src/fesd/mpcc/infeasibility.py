@@ -66,6 +66,13 @@ __all__ = [
 #: about its tolerance (1e-10), far below this.
 _TIE_TOL = 1e-7
 
+#: The LPEC's rows are multiplied by this: HiGHS accepts a row violated by its
+#: absolute feasibility tolerance (1e-6 in a MILP), which is 1e-9 in the
+#: measure's units after the scaling. Unscaled, the LPEC over the box widened by
+#: 9e-7 "decreased" RFB1S STEP_3's measure by 4e-6 with sides 9e-7 negative at no
+#: cost, where the exact linearisation at its step rises.
+_ROW_SCALE = 1e3
+
 
 @dataclass(frozen=True)
 class InfeasibilityCertificate:
@@ -480,7 +487,9 @@ class ViolationLpec:
                 c,
                 constraints=[
                     so.LinearConstraint(
-                        sp.vstack(A, format="csr"), np.concatenate(lo), np.concatenate(hi)
+                        _ROW_SCALE * sp.vstack(A, format="csr"),
+                        _ROW_SCALE * np.concatenate(lo),
+                        _ROW_SCALE * np.concatenate(hi),
                     )
                 ],
                 integrality=integrality,
