@@ -224,3 +224,96 @@ def test_the_branch_search_finds_the_feasible_branch_or_exhausts_them() -> None:
     result = solve(mpcc, time_limit=30.0)
     assert result.infeasibility.search == "exhausted"
     assert "branch search: exhausted" in result.message
+
+
+# -- feasible within the bound tolerance (NOSBENCH RFB1S) ------------------------
+
+
+def _floor_pair(c: float) -> Mpcc:
+    """``0 <= c + u_1 + u_2 ⟂ y >= 0``, ``y >= 1``, ``u >= 0``, objective
+    ``(y - 2)^2 + (u_1 - 1)^2 + (u_2 - 1)^2``: the side's floor ``c`` is data.
+
+    ``y >= 1`` leaves only ``c + u_1 + u_2 = 0``: with exact bounds no point is
+    feasible; with the ``u_i`` allowed ``t`` below 0, exactly when ``2 t >= c``.
+    Where it is, the optimum is ``u_1 = u_2 = -c/2`` (the objective is
+    symmetric and the sum fixed), ``y = 2``, ``f = 2 (1 + c/2)^2``: for
+    ``c = 2e-9`` the bounds are violated by 1e-9 (NOSBENCH's strict check allows
+    1e-6), for ``c = 2e-3`` by 1e-3 at least.
+    """
+    u, y = ca.SX.sym("u", 2), ca.SX.sym("y")
+    return Mpcc(
+        w=ca.vertcat(u, y),
+        p=ca.SX(0, 1),
+        f=(y - 2) ** 2 + ca.sumsqr(u - 1),
+        g=y,
+        lbg=[1.0],
+        ubg=[np.inf],
+        G=c + u[0] + u[1],
+        H=y,
+        lbw=[0.0, 0.0, 0.0],
+        ubw=[10.0, 10.0, 10.0],
+        w0=[0.5, 0.5, 1.5],
+        p0=[],
+    )
+
+
+def test_an_mpcc_feasible_only_within_the_bound_tolerance_is_solved_not_infeasible() -> None:
+    c = 2e-9
+    mpcc = _floor_pair(c)
+    result = solve(mpcc, time_limit=30.0)
+    assert result.status == "solved", result.message
+    assert result.infeasibility is None
+    w = result.w
+    # NOSBENCH's strict check, from the data written out: bounds and rows within
+    # 1e-6, complementarity min(|G|, |H|) <= 1e-9.
+    bound_violation = max(np.max(-w[:2]), 0.0)
+    assert 0.5e-9 <= bound_violation <= 1e-6  # it had to leave the bounds, within tolerance
+    assert w[2] >= 1.0 - 1e-6
+    assert min(abs(c + w[0] + w[1]), abs(w[2])) <= 1e-9
+    # The optimum of the closed form (IPOPT's tol 1e-10 on a problem of size 1).
+    np.testing.assert_allclose(w, [-c / 2, -c / 2, 2.0], atol=1e-8)
+    assert result.f == pytest.approx(2 * (1 + c / 2) ** 2, abs=1e-8)
+
+
+def test_an_mpcc_infeasible_beyond_the_bound_tolerance_is_still_certified() -> None:
+    # c = 2e-3: the side vanishes only with the u_i 1e-3 below their bounds.
+    result = solve(_floor_pair(2e-3), time_limit=30.0)
+    assert result.status == "infeasible", result.message
+    assert result.infeasibility is not None and result.infeasibility.stationary
+    assert result.infeasibility.bound_tol == pytest.approx(0.9e-6)
+
+
+def _steep(k: float) -> Mpcc:
+    """``x = 1e-3 + k u``, ``y >= 1``, ``0 <= x ⟂ y >= 0``, ``u >= 0``: ``x = 0`` needs
+    ``u = -1e-3 / k``. Over the exact box the least l1 violation is 1e-3 (``x`` or
+    the row), over the box widened by ``t`` it is ``max(1e-3 - k t, 0)``."""
+    u, x, y = ca.SX.sym("u"), ca.SX.sym("x"), ca.SX.sym("y")
+    return Mpcc(
+        w=ca.vertcat(u, x, y),
+        p=ca.SX(0, 1),
+        f=(y - 2) ** 2 + (u - 1) ** 2,
+        g=ca.vertcat(x - k * u, y),
+        lbg=[1e-3, 1.0],
+        ubg=[1e-3, np.inf],
+        G=x,
+        H=y,
+        lbw=[0.0, 0.0, 0.0],
+        ubw=[10.0, 10.0, 10.0],
+        w0=[0.0, 1e-3, 1.5],
+        p0=[],
+    )
+
+
+@pytest.mark.parametrize(
+    ("k", "bound_tol", "least"),
+    [(1e6, 0.0, 1e-3), (1e6, 9e-7, 0.0), (1.0, 9e-7, 1e-3 - 9e-7)],
+)
+def test_the_measure_is_taken_over_the_box_widened_by_the_bound_tolerance(
+    k, bound_tol, least
+) -> None:
+    mpcc = _steep(k)
+    out = minimise_violation(mpcc, mpcc.w0, np.zeros(0), bound_tol=bound_tol, feasible_tol=1e-6)
+    # The closed form of the docstring; IPOPT's tol 1e-10 on three slacks.
+    assert out.violation == pytest.approx(least, abs=1e-9)
+    assert (out.certificate is not None) == (least > 1e-6)
+    assert np.min(out.w[0]) >= -bound_tol - 1e-15
