@@ -397,18 +397,21 @@ class ActiveSetSolver:
         stats["lpec_time"] += out.lpec_time
         return out
 
-    def _tolerance_branch(self, w, p, mask, stats) -> np.ndarray | None:
-        """The objective's minimum on the branch ``mask`` from ``w``, feasible within
-        the bound tolerance (`ToleranceBranchNlp`), where the exact branch NLP failed."""
-        if self._time_left() <= 0:
-            return None
+    def _tolerance_nlp(self) -> ToleranceBranchNlp:
         if self._tolerance is None:
             h = self.homotopy_options
             ipopt = {"max_iter": h.max_iter, "max_cpu_time": h.max_cpu_time, **_NEAR_START}
             bound_tol = BOUND_SHARE * self.options.constraint_tol
             self._tolerance = ToleranceBranchNlp(self.mpcc, ipopt, bound_tol=bound_tol)
+        return self._tolerance
+
+    def _tolerance_branch(self, w, p, mask, stats, max_iter=None) -> np.ndarray | None:
+        """The objective's minimum on the branch ``mask`` from ``w``, feasible within
+        the bound tolerance (`ToleranceBranchNlp`), where the exact branch NLP failed."""
+        if self._time_left() <= 0:
+            return None
         t0 = time.perf_counter()
-        out = self._tolerance.solve(w, p, mask, deadline=self._deadline_at)
+        out = self._tolerance_nlp().solve(w, p, mask, deadline=self._deadline_at, max_iter=max_iter)
         stats["time"] += time.perf_counter() - t0
         if out is None:
             return None
@@ -451,6 +454,12 @@ class ActiveSetSolver:
         # iteration limit is often feasible and exactly complementary already
         # (its optimality error stalls near ``tol``). Such a point is a valid
         # start for Phase II, whose LPEC then judges its stationarity.
+        if not self._feasible(w_b, p) and self._tolerance_nlp().needed(p, mask):
+            # A zero side whose floor is positive but within the bound tolerance
+            # (NOSBENCH RFB1S): the exact branch NLP made its other side zero.
+            w_t = self._tolerance_branch(w, p, mask, stats, max_iter)
+            if w_t is not None:
+                return w_t, True
         return w_b, self._feasible(w_b, p)
 
     def _feasible(self, w: np.ndarray, p: np.ndarray) -> bool:

@@ -47,7 +47,13 @@ from fesd.mpcc import ipopt_stats
 from fesd.mpcc._quiet import quiet_stdout
 from fesd.mpcc.deadline import Deadline
 from fesd.mpcc.problem import Mpcc
-from fesd.mpcc.sides import BOUND_SHARE, bound_anchors, separable_support, side_floors
+from fesd.mpcc.sides import (
+    BOUND_SHARE,
+    bound_anchors,
+    separable_support,
+    side_floors,
+    side_reach,
+)
 from fesd.numeric import NumericFunction
 
 __all__ = [
@@ -286,8 +292,24 @@ class ToleranceBranchNlp:
             "tol": 1e-10,
             **(ipopt_options or {}),
         }
+        self._ipopt = ipopt
+        self._solver = None  # built on first use: `needed` is asked of every MPCC
+
+    def needed(self, p: np.ndarray, mask: np.ndarray) -> bool:
+        """Whether a zero side of ``mask`` has a positive floor within ``bound_tol``'s
+        reach: the branch that exact bounds cannot hold (`fesd.mpcc.branch.BranchNlp`
+        makes the other side zero there) and this NLP can."""
+        floors = side_floors(self.mpcc, self._anchors, p)
+        zeros = (mask > 0.5, mask <= 0.5)
+        for anchors, floor, zero in zip(self._anchors, floors, zeros, strict=True):
+            reach = side_reach(anchors, self.bound_tol)
+            if np.any(zero & (floor > 0.0) & (floor <= reach)):
+                return True
+        return False
+
+    def _build(self) -> None:
+        mpcc = self.mpcc
         m, nc = int(mpcc.g.numel()), mpcc.n_comp
-        self._m = m
         self._deadline = Deadline("tolerance_deadline", mpcc.n_w, m + 2 * nc, mpcc.n_p)
         self._solver = ca.nlpsol(
             "tolerance_branch_nlp",
@@ -297,7 +319,7 @@ class ToleranceBranchNlp:
                 "print_time": False,
                 "error_on_fail": False,
                 "iteration_callback": self._deadline,
-                "ipopt": ipopt,
+                "ipopt": self._ipopt,
             },
         )
 
@@ -365,6 +387,8 @@ class ToleranceBranchNlp:
             return None
         lbw, ubw, lb_sides, ub_sides = box
         mpcc = self.mpcc
+        if self._solver is None:
+            self._build()
         self._deadline.until(deadline, max_iter)
         sol = self._solver(
             x0=np.clip(np.asarray(w0, dtype=float), lbw, ubw),
