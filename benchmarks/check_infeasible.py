@@ -5,12 +5,15 @@ at most ``--max-pairs`` complementarity pairs, the problem file is read here wit
 alone (not `fesd.mpcc.load_nosbench`), and the branches (which side of each pair is zero)
 are searched depth first: a node fixes the branches of the first ``k`` pairs and leaves the
 others as plain ``G, H >= 0``, and minimises the l1 violation of its constraints (elastic
-slacks on ``g``, ``G`` and ``H``; the variables' bounds hold) by IPOPT from the start of
-the problem and from the claimed point. A node whose minimum exceeds ``--feasible`` cannot
-lead to a feasible branch (up to the local nature of IPOPT) and is pruned; a leaf whose
-point meets NOSBENCH's strict check (violation <= 1e-6, ``max_i min(|G_i|, |H_i|) <= 1e-9``)
-refutes the claim (``refuted``). Reports per problem:
-nodes solved, leaves reached, the least violation over the leaves, the claimed one.
+slacks on ``g``, ``G`` and ``H``) over the variables' bounds widened by ``--bound-tol``
+(default 9.9e-7: NOSBENCH accepts bounds violated by up to 1e-6, less a margin for the
+rounding of the widened bounds; IPOPT's own bound relaxation is off) by IPOPT from the
+start of the problem and from the claimed point. A node whose minimum exceeds
+``--feasible`` cannot lead to a feasible branch (up to the local nature of IPOPT) and is
+pruned; a leaf whose point meets NOSBENCH's strict check (violation <= 1e-6, bounds
+included, and ``max_i min(|G_i|, |H_i|) <= 1e-9``) refutes the claim (``refuted``).
+Reports per problem: nodes solved, leaves reached, the least violation over the leaves,
+the claimed one.
 
     python benchmarks/check_infeasible.py RESULTS.jsonl DIR [--max-pairs 15]
 """
@@ -51,8 +54,9 @@ def _load(path: Path) -> dict:
 class Elastic:
     """``min sum(slacks)`` s.t. ``g, G, H`` within per-call bounds, each row elastic both ways."""
 
-    def __init__(self, prob: dict) -> None:
+    def __init__(self, prob: dict, bound_tol: float = 0.0) -> None:
         self.prob = prob
+        self.lbw, self.ubw = prob["lbw"] - bound_tol, prob["ubw"] + bound_tol
         rows = ca.vertcat(prob["g"], prob["G"], prob["H"])
         self.m = int(rows.numel())
         self.n = int(prob["w"].numel())
@@ -64,7 +68,13 @@ class Elastic:
             "f": ca.sum1(e),
             "g": rows + e[: self.m] - e[self.m :],
         }
-        opts = {"print_level": 0, "sb": "yes", "tol": 1e-10, "max_iter": 500}
+        opts = {
+            "print_level": 0,
+            "sb": "yes",
+            "tol": 1e-10,
+            "max_iter": 500,
+            "bound_relax_factor": 0.0,
+        }
         self.solver = ca.nlpsol(
             "check", "ipopt", nlp, {"print_time": False, "error_on_fail": False, "ipopt": opts}
         )
@@ -103,15 +113,15 @@ class Elastic:
 
     def solve(self, w0: np.ndarray, fixed: list[bool]) -> tuple[float, np.ndarray]:
         lo, hi = self.bounds(fixed)
-        w0 = np.clip(w0, self.prob["lbw"], self.prob["ubw"])
+        w0 = np.clip(w0, self.lbw, self.ubw)
         v = np.asarray(self.rows(w0, self.prob["p0"])).ravel()
         e0 = np.concatenate([np.maximum(lo - v, 0.0), np.maximum(v - hi, 0.0)])
         e0 = np.where(np.isfinite(e0), e0, 0.0)
         sol = self.solver(
             x0=np.concatenate([w0, e0]),
             p=self.prob["p0"],
-            lbx=np.concatenate([self.prob["lbw"], np.zeros(2 * self.m)]),
-            ubx=np.concatenate([self.prob["ubw"], np.full(2 * self.m, np.inf)]),
+            lbx=np.concatenate([self.lbw, np.zeros(2 * self.m)]),
+            ubx=np.concatenate([self.ubw, np.full(2 * self.m, np.inf)]),
             lbg=lo,
             ubg=hi,
         )
@@ -119,9 +129,11 @@ class Elastic:
         return self.violation(w, lo, hi), w
 
 
-def check(path: Path, claimed_w: np.ndarray, feasible: float, budget: float) -> dict:
+def check(
+    path: Path, claimed_w: np.ndarray, feasible: float, budget: float, bound_tol: float = 0.0
+) -> dict:
     prob = _load(path)
-    el = Elastic(prob)
+    el = Elastic(prob, bound_tol)
     starts = [prob["w0"], claimed_w]
     t0 = time.perf_counter()
     out = {"nodes": 0, "leaves": 0, "least": np.inf, "refuted": False, "complete": True}
@@ -168,6 +180,12 @@ def main(argv: list[str] | None = None) -> int:
         "--feasible", type=float, default=1e-6, help="violation of a feasible leaf (1e-6)"
     )
     parser.add_argument("--budget", type=float, default=600.0, help="seconds per problem")
+    parser.add_argument(
+        "--bound-tol",
+        type=float,
+        default=9.9e-7,
+        help="the variables' bounds widened by this (9.9e-7; NOSBENCH accepts 1e-6)",
+    )
     args = parser.parse_args(argv)
     records = {}
     for line in args.results.read_text().splitlines():
@@ -191,7 +209,7 @@ def main(argv: list[str] | None = None) -> int:
         if n_pairs > args.max_pairs:
             print(f"{rec['problem']:<42} {n_pairs:>5}  (more than --max-pairs: not checked)")
             continue
-        out = check(path, w, args.feasible, args.budget)
+        out = check(path, w, args.feasible, args.budget, args.bound_tol)
         verdict = "REFUTED" if out["refuted"] else ("confirmed" if out["complete"] else "partial")
         if out["refuted"]:
             verdict += " (viol {:.1e}, res {:.1e})".format(*out["point"])
@@ -203,8 +221,8 @@ def main(argv: list[str] | None = None) -> int:
     print(
         "\nconfirmed: no branch gave a point that meets the strict check (depth-first over "
         "the branches, nodes pruned where IPOPT's least l1 violation of the partly fixed "
-        "problem exceeds --feasible; IPOPT is local, from the problem's start and the "
-        "claimed point)"
+        f"problem, bounds widened by {args.bound_tol:.1e}, exceeds --feasible; IPOPT is "
+        "local, from the problem's start and the claimed point)"
     )
     return 0
 

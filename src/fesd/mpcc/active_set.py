@@ -408,8 +408,9 @@ class ActiveSetSolver:
     def _tolerance_branch(self, w, p, mask, stats, max_iter=None) -> np.ndarray | None:
         """The objective's minimum on the branch ``mask`` from ``w``, feasible within
         the bound tolerance (`ToleranceBranchNlp`), where the exact branch NLP failed."""
-        if self._time_left() <= 0:
-            return None
+        built = self._tolerance is not None and self._tolerance.built
+        if self._time_left() <= (0.0 if built else 2.0 * self._build_time):
+            return None  # (building it would overrun the limit)
         t0 = time.perf_counter()
         out = self._tolerance_nlp().solve(w, p, mask, deadline=self._deadline_at, max_iter=max_iter)
         stats["time"] += time.perf_counter() - t0

@@ -307,6 +307,11 @@ class ToleranceBranchNlp:
                 return True
         return False
 
+    @property
+    def built(self) -> bool:
+        """Whether the NLP is built (on the first `solve`)."""
+        return self._solver is not None
+
     def _build(self) -> None:
         mpcc = self.mpcc
         m, nc = int(mpcc.g.numel()), mpcc.n_comp

@@ -113,10 +113,9 @@ def _with_data_pairs_fixed(
     the value at the variables' lower bounds). Where that floor is above
     ``comp_tol``, even with the variables ``bound_tol`` past their bounds (as a
     solved point may be; `side_reach`), the pair holds only with the other
-    side zero. A relaxation
-    sees that only once ``sigma`` falls below the product (never, for a floor
-    of 1e-9), so fix it up front where the other side is a nonnegative
-    combination of variables: through their bounds.
+    side zero. A relaxation sees that only once ``sigma`` falls below the
+    product (never, for a floor of 1e-9), so fix it up front where the other
+    side is a nonnegative combination of variables: through their bounds.
     """
     if mpcc.n_comp == 0:
         return mpcc
