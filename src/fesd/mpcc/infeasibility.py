@@ -267,12 +267,14 @@ class ToleranceBranchNlp:
     bounds is positive (RFB1S: 2.4e-9) cannot vanish. Here such a side (a
     positive combination of distances of its variables to bounds, whose
     floor ``c`` is at most ``bound_tol`` times the sum of its coefficients'
-    magnitudes) is an equation, and its variables may pass their bounds by
-    ``bound_tol``; so may every variable that the start ``w0`` has outside
-    its bounds. The other zero sides of that kind (floor zero) fix their
-    variables through their bounds; other zero sides are equations; a
-    nonzero side keeps ``>= 0`` (no row where its sign follows from exact
-    bounds). Built once; a branch is a change of bounds.
+    magnitudes) is an equation, and each of its variables may pass its bound
+    by ``c / |a_j|`` (as far as brings the side to zero alone), at most
+    ``bound_tol``; a variable that the start ``w0`` has outside its bounds
+    may stay as far out (at most ``bound_tol``). The other zero sides of
+    that kind (floor zero) fix their variables through their bounds; other
+    zero sides are equations; a nonzero side keeps ``>= 0`` (no row where its
+    sign follows from exact bounds). Built once; a branch is a change of
+    bounds.
     """
 
     def __init__(self, mpcc: Mpcc, ipopt_options: dict | None = None, *, bound_tol: float) -> None:
@@ -335,8 +337,9 @@ class ToleranceBranchNlp:
         zero) from ``w0``; ``None`` if a zero side cannot vanish within ``bound_tol``."""
         mpcc, tol, nc = self.mpcc, self.bound_tol, self.mpcc.n_comp
         w0 = np.asarray(w0, dtype=float)
-        lbw = np.where(w0 < mpcc.lbw, mpcc.lbw - tol, mpcc.lbw)
-        ubw = np.where(w0 > mpcc.ubw, mpcc.ubw + tol, mpcc.ubw)
+        # The box holds the start (up to bound_tol), no more.
+        lbw = np.maximum(np.minimum(mpcc.lbw, w0), mpcc.lbw - tol)
+        ubw = np.minimum(np.maximum(mpcc.ubw, w0), mpcc.ubw + tol)
         floors = side_floors(mpcc, self._anchors, p)
         zeros = (mask > 0.5, mask <= 0.5)
         # Side rows: an equation where zero, ">= 0" where not; free where the
@@ -363,11 +366,13 @@ class ToleranceBranchNlp:
                     fixes.append((cols, values))
                     lo[row], hi[row] = -np.inf, np.inf
                 else:
-                    # An equation; its variables may pass the bound each is
-                    # least at (the lower one where its coefficient is positive).
-                    down, up = cols[coef > 0], cols[coef < 0]
-                    lbw[down] = mpcc.lbw[down] - tol
-                    ubw[up] = mpcc.ubw[up] + tol
+                    # An equation; each of its variables may pass the bound it is
+                    # least at (the lower one where its coefficient is positive)
+                    # by as much as brings the side to zero alone, at most tol.
+                    step = np.minimum(floors[s][i] / np.abs(coef), tol)
+                    down, up = coef > 0, coef < 0
+                    lbw[cols[down]] = np.minimum(lbw[cols[down]], values[down] - step[down])
+                    ubw[cols[up]] = np.maximum(ubw[cols[up]], values[up] + step[up])
         for cols, values in fixes:
             lbw[cols] = ubw[cols] = values
         widened = (lbw < mpcc.lbw) | (ubw > mpcc.ubw)
