@@ -229,6 +229,7 @@ def child_main(argv: list[str]) -> int:
             "lpec_bound": float(cert.lpec_bound),
             "rho": float(cert.rho),
             "n_tied": int(cert.n_tied),
+            "bound_tol": float(getattr(cert, "bound_tol", 0.0)),
         }
     json.dump(data, out)
     out.flush()
