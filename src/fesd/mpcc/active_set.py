@@ -55,7 +55,9 @@ from fesd.mpcc.homotopy import (
     homotopy_phase,
 )
 from fesd.mpcc.infeasibility import (
+    BOUND_SHARE,
     InfeasibilityCertificate,
+    ToleranceBranchNlp,
     ViolationLpec,
     ViolationNlp,
     ViolationResult,
@@ -273,16 +275,28 @@ class ActiveSetSolver:
         """The violation measure's NLP and LPEC (built on the first call)."""
         if self._violation is None:
             h = self.homotopy_options
-            nlp = ViolationNlp(
-                self.mpcc,
-                {"max_iter": h.max_iter, "max_cpu_time": h.max_cpu_time, **NEAR_START},
-            )
-            self._violation = (nlp, ViolationLpec(self.mpcc))
+            # The box within the tolerance a solved point is judged by.
+            bound_tol = BOUND_SHARE * self.options.constraint_tol
+            ipopt = {"max_iter": h.max_iter, "max_cpu_time": h.max_cpu_time, **NEAR_START}
+            nlp = ViolationNlp(self.mpcc, ipopt, bound_tol=bound_tol)
+            self._violation = (nlp, ViolationLpec(self.mpcc, bound_tol=bound_tol))
         return self._violation
 
     @property
     def violation_built(self) -> bool:
         return self._violation is not None
+
+    #: The branch NLP within the bound tolerance, built when first needed.
+    _tolerance: ToleranceBranchNlp | None = None
+
+    def tolerance_solver(self) -> ToleranceBranchNlp:
+        """The `ToleranceBranchNlp` (its NLP built on its first solve)."""
+        if self._tolerance is None:
+            h = self.homotopy_options
+            ipopt = {"max_iter": h.max_iter, "max_cpu_time": h.max_cpu_time, **NEAR_START}
+            bound_tol = BOUND_SHARE * self.options.constraint_tol
+            self._tolerance = ToleranceBranchNlp(self.mpcc, ipopt, bound_tol=bound_tol)
+        return self._tolerance
 
     @property
     def build_time(self) -> float:
@@ -599,7 +613,30 @@ class _Solve:
         # iteration limit is often feasible and exactly complementary already
         # (its optimality error stalls near ``tol``). Such a point is a valid
         # start for Phase II, whose LPEC then judges its stationarity.
+        if not self.solver.feasible(w_b, p) and self.solver.tolerance_solver().needed(p, mask):
+            # A zero side whose floor is positive but within the bound tolerance
+            # (NOSBENCH RFB1S): the exact branch NLP made its other side zero.
+            w_t = self.tolerance_branch(w, mask, max_iter)
+            if w_t is not None:
+                return w_t, True
         return w_b, self.solver.feasible(w_b, p)
+
+    def tolerance_branch(
+        self, w: np.ndarray, mask: np.ndarray, max_iter: int | None = None
+    ) -> np.ndarray | None:
+        """The objective's minimum on the branch ``mask`` from ``w``, feasible within
+        the bound tolerance (`ToleranceBranchNlp`), where the exact branch NLP failed."""
+        nlp = self.solver.tolerance_solver()
+        if self.time_left() <= (0.0 if nlp.built else 2.0 * self.solver.build_time):
+            return None  # (building it would overrun the limit)
+        t0 = time.perf_counter()
+        out = nlp.solve(w, self.p, mask, deadline=self.deadline, max_iter=max_iter)
+        self.branch.time += time.perf_counter() - t0
+        if out is None:
+            return None
+        self.branch.nlps += 1
+        self.branch.iterations += out[2]
+        return out[0] if self.solver.feasible(out[0], self.p) else None
 
     def projected_branch(self, w: np.ndarray) -> np.ndarray | None:
         """A feasible BNLP solution near an infeasible point, by a feasibility LPEC.
@@ -689,6 +726,9 @@ class _Solve:
         w_b, ok = self.bnlp(out.w, out.mask)
         if ok:
             return w_b
+        w_t = self.tolerance_branch(out.w, out.mask)
+        if w_t is not None:
+            return w_t
         if self.solver.feasible(out.w, self.p):
             return out.w
         return None
@@ -718,7 +758,9 @@ class _Solve:
                 w_b, ok = self.bnlp(w_d, mask_d)
                 if ok:
                     return w_b, None
-                return w_d, None  # feasible to constraint_tol, maybe not exactly complementary
+                w_t = self.tolerance_branch(w_d, mask_d)
+                # (Else feasible to constraint_tol, maybe not exactly complementary.)
+                return (w_d if w_t is None else w_t), None
         return best.w, replace(best.certificate, search=search)
 
     def minimise_violation(self, w: np.ndarray) -> ViolationResult:
