@@ -199,6 +199,20 @@ def test_the_measure_finds_zero_on_a_feasible_mpcc() -> None:
     assert _psi(False, out.w) <= 1e-9
 
 
+def test_no_time_for_the_infeasibility_search_ends_at_the_time_limit() -> None:
+    # The violation measure's NLP is not built with less than twice the build time
+    # left; taken as 1e6 s here, the search cannot start after Phase I: the
+    # unsolved, uncertified end is a time limit, never a bare failure.
+    from fesd.mpcc import ActiveSetOptions, ActiveSetSolver, HomotopyOptions
+
+    solver = ActiveSetSolver(_cores(closed=True), ActiveSetOptions(), HomotopyOptions())
+    solver._build_time = 1e6
+    result = solver.solve(time_limit=30.0)
+    assert result.status == "time_limit", result.message
+    assert result.infeasibility is None
+    assert "no time left for the infeasibility search" in result.message
+
+
 def test_infeasibility_lpecs_zero_turns_the_certificate_off() -> None:
     result = solve(_cores(closed=True), time_limit=30.0, infeasibility_lpecs=0)
     assert result.status != "infeasible" and result.infeasibility is None

@@ -376,6 +376,9 @@ class _Solve:
         self.relaxed: list[np.ndarray] = []
         # A Phase I branch passed the gap test; NLPs looked ahead since.
         self.accepted, self.looked = False, 0
+        # The infeasibility search was cut short for lack of time: an unsolved,
+        # uncertified end is then a time limit, not a failure.
+        self.out_of_time = False
 
     # -- time ---------------------------------------------------------------------
 
@@ -691,6 +694,7 @@ class _Solve:
         for start in [w, *relaxed]:
             built = self.solver.violation_built
             if self.time_left() <= (0.0 if built else 2.0 * self.solver.build_time):
+                self.out_of_time = True
                 break
             out = self.minimise_violation(start)
             if out.certificate is not None:
@@ -841,12 +845,14 @@ class _Solve:
             message = f"locally infeasible: {certificate.summary()}"
         else:
             status = Status.NOT_CONVERGED if phase1.success else phase1.status
-            if time.perf_counter() >= self.deadline:
+            if time.perf_counter() >= self.deadline or self.out_of_time:
                 status = Status.TIME_LIMIT  # stopped, whatever Phase I's last NLP said
             message = (
                 f"no feasible complementary point: violation {violation:.1e}, "
                 f"complementarity {residual:.1e} ({phase1.message})"
             )
+            if self.out_of_time:
+                message += "; no time left for the infeasibility search"
         b, lp, v = self.branch, self.lpec, self.violation
         phases = (
             homotopy_phase(phase1.nlp_stats),
