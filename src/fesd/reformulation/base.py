@@ -231,6 +231,21 @@ class Reformulation(ABC):
         default `stage_guess` at ``x``."""
         return self.stage_guess(x, p)
 
+    def symbolic_point_values(self, x: ca.SX, p: ca.SX) -> dict[str, ca.SX] | None:
+        """`point_values` as expressions of ``x, p`` (the same operations, so the same
+        numbers); None where the reformulation does not give them (a simulation
+        then prepares each step in Python)."""
+        return None
+
+    def symbolic_next_guess(
+        self, x: ca.SX, p: ca.SX, last: Mapping[str, ca.SX]
+    ) -> dict[str, ca.SX] | None:
+        """`next_stage_guess` as expressions of ``x, p`` and the last stage's blocks
+        ``last`` (the same operations, so the same numbers); None where the
+        reformulation does not give it (by default: `stage_guess` chooses its
+        active set in Python)."""
+        return None
+
 
 class SwitchPrediction(ABC):
     """The optional part of a `Reformulation`: locating a switch by branch solves.

@@ -176,6 +176,15 @@ class HeavisideReformulation(GroupedSides):
         c = self._c_at(x, p)
         return {"lambda_p": np.maximum(c, 0.0), "lambda_n": np.maximum(-c, 0.0)}
 
+    def symbolic_point_values(self, x: ca.SX, p: ca.SX) -> dict[str, ca.SX]:
+        c = self._c(x, p)
+        return {"lambda_p": ca.fmax(c, 0.0), "lambda_n": ca.fmax(-c, 0.0)}
+
+    def symbolic_next_guess(
+        self, x: ca.SX, p: ca.SX, last: Mapping[str, ca.SX]
+    ) -> dict[str, ca.SX]:
+        return {"alpha": last["alpha"], **self.symbolic_point_values(x, p)}
+
     def stage_guess(
         self,
         x: np.ndarray,

@@ -177,6 +177,20 @@ class StewartReformulation(GroupedSides):
             lam[sl] = g[sl] - mu[k]
         return {"lam": lam, "mu": mu}
 
+    def symbolic_point_values(self, x: ca.SX, p: ca.SX) -> dict[str, ca.SX]:
+        g = self._g(x, p)
+        lam, mu = [], []
+        for k in range(self._n_sub):
+            g_k = g[int(self._offsets[k]) : int(self._offsets[k + 1])]
+            mu.append(ca.mmin(g_k))
+            lam.append(g_k - mu[-1])
+        return {"lam": ca.vertcat(*lam), "mu": ca.vertcat(*mu)}
+
+    def symbolic_next_guess(
+        self, x: ca.SX, p: ca.SX, last: Mapping[str, ca.SX]
+    ) -> dict[str, ca.SX]:
+        return {"theta": last["theta"], **self.symbolic_point_values(x, p)}
+
     def stage_guess(
         self,
         x: np.ndarray,

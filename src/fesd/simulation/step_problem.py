@@ -144,7 +144,7 @@ class _OneCall:
         # (every output of its own costs more in Python than the solve in C).
         shapes = [fn.size_out(i) for i in range(fn.n_out())]
         ins = [ca.MX.sym(fn.name_in(i), fn.sparsity_in(i)) for i in range(fn.n_in())]
-        outs = fn(*ins)
+        outs = fn.call(ins)
         flat = ca.vertcat(*[ca.vec(ca.densify(o)) for o in outs])
         fn = ca.Function(fn.name(), ins, [flat], fn.name_in(), ["out"])
         ends = np.cumsum([r * c for r, c in shapes])
@@ -172,8 +172,11 @@ class _OneCall:
         self._bind(found)
 
     def _bind(self, fn: ca.Function) -> None:
-        self._in = [np.zeros(fn.nnz_in(i)) for i in range(fn.n_in())]
-        self._out = np.zeros(fn.nnz_out(0))
+        # The same arrays for every function bound (interpreted, then compiled):
+        # a caller may hold on to `inputs` and the result of `evaluate`.
+        if not hasattr(self, "_in"):
+            self._in = [np.zeros(fn.nnz_in(i)) for i in range(fn.n_in())]
+            self._out = np.zeros(fn.nnz_out(0))
         self._buffer, self._eval = fn.buffer()
         # CasADi's stub wants (index, buffer, size); NumPy arrays are buffers, but its
         # stubs (for Python 3.10) do not say so.
@@ -181,8 +184,20 @@ class _OneCall:
             self._buffer.set_arg(i, memoryview(arr))  # type: ignore[call-arg, arg-type]
         self._buffer.set_res(0, memoryview(self._out))  # type: ignore[call-arg, arg-type]
 
+    @property
+    def inputs(self) -> list[np.ndarray]:
+        """The input arrays `evaluate` reads (one per input of the function)."""
+        return self._in
+
     def __call__(self, w0: np.ndarray, q: np.ndarray) -> np.ndarray:
         """All outputs, flat (see `layout`): a fresh array."""
+        self._in[0][:] = w0
+        self._in[1][:] = q
+        return self.evaluate().copy()
+
+    def evaluate(self) -> np.ndarray:
+        """All outputs at `inputs`, flat (see `layout`): the output buffer itself,
+        overwritten by the next call."""
         self._calls += 1
         if self._mode == "auto" and self.status == "interpreted":
             if self._calls == _LOOK_UP_AFTER:
@@ -199,10 +214,47 @@ class _OneCall:
                     self.status = "compiled"
                 else:
                     self.status = f"interpreted ({why})"
-        self._in[0][:] = w0
-        self._in[1][:] = q
         self._eval()
-        return self._out.copy()
+        return self._out
+
+
+#: What a fused predicted step (`StepProblem.fused_call`) appends per element to a
+#: run's trajectory, in order (`StepReadout` fields; ``x``: the element end states).
+TRAJECTORY = ("h", "x", "x_stages", *REPORTED)
+
+
+class FusedStep:
+    """A whole predicted step of one branch in one call (`StepProblem.fused_function`).
+
+    The call reads `state` (where the step starts: its initial state, the
+    blocks of the previous step's last stage and `LastElement`, flat) and
+    `step` (the control, the model parameters, the control jump and, for a
+    time-dependent model, the start time), and leaves in its flat output:
+    ``ok`` (1 where the step is solved on this branch: the model finite at the
+    start, the guess on the branch, the solution accepted), the Newton
+    iterations, the complementarity residual, the next step's `state` and the
+    rows the step adds to the trajectory (`TRAJECTORY`, element by element,
+    row-major).
+    """
+
+    def __init__(
+        self,
+        call: _OneCall,
+        sizes: dict[str, int],
+        state: dict[str, int],
+        step: dict[str, int],
+        n_fe: int,
+    ) -> None:
+        self.call = call
+        #: The input arrays the call reads.
+        self.state, self.step = call.inputs
+        self.n_fe = n_fe
+        #: Per output part: its slice of the flat output.
+        self.slices = _slices(sizes)
+        #: Per part of `state` and `step`: its slice.
+        self.state_slices, self.step_slices = _slices(state), _slices(step)
+        #: The next step's `state` in the output.
+        self.next_state = slice(self.slices["x0"].start, self.slices[f"start.{BEFORE[-1]}"].stop)
 
 
 @dataclass(frozen=True)
@@ -364,6 +416,8 @@ class StepProblem:
         # seen (None where its system is not square), and for any branch.
         self._branch_calls: dict[bytes, _OneCall | None] = {}
         self._generic_call: _OneCall | None = None
+        # The fused predicted steps (`fused_call`), per branch seen.
+        self._fused_calls: dict[bytes, FusedStep | None] = {}
         #: How predicted steps are solved: ``"python"``, ``"interpreted"`` or
         #: ``"compiled"`` (see `SimulationOptions.step_solver`), and why.
         self.step_solver_status = "not built"
@@ -418,6 +472,129 @@ class StepProblem:
             ["w0", "q"],
             [*BranchNewton.SOLVE_OUTPUTS, *(f"out_{name}" for name in self.READOUT)],
         )
+
+    def state_layout(self) -> dict[str, int]:
+        """The parts of `FusedStep.state`, in order, and their sizes: ``x0``, the
+        stage blocks of the previous step's last stage (``last.<name>``) and its
+        `LastElement` (``start.<name>``)."""
+        out = {"x0": self.model.n_x}
+        out.update({f"last.{s.name}": s.size for s in self.reformulation.stage_layout()})
+        n_side = self._param_slices["start.side_end"]
+        out.update({f"start.{name}": n_side.stop - n_side.start for name in BEFORE})
+        return out
+
+    def step_layout(self) -> dict[str, int]:
+        """The parts of `FusedStep.step`, in order, and their sizes."""
+        out = {"u": self.model.n_u, "p": self.model.n_p, "start.control_jump": 1}
+        if self.model.time_dependent:
+            out["t0"] = 1
+        return out
+
+    def fused_function(self, mask: np.ndarray, w0: np.ndarray, q: np.ndarray):
+        """A whole predicted step of the branch ``mask`` as one CasADi function
+        (see `FusedStep`); None where the branch has no square system
+        (`BranchNewton.branch_function`) or the reformulation gives no
+        symbolic guess (`Reformulation.symbolic_next_guess`).
+
+        The guess (`guess` of `Reformulation.next_stage_guess`), the parameters
+        (`parameters`), the check of the model at the start (`finite`) and the
+        branch the guess suggests are the same operations as in Python, so the
+        step gives the same numbers as `solve_predicted` (tests/test_step_solver.py).
+        """
+        ref, model = self.reformulation, self.model
+        solve = self.newton.branch_function(mask, w0, q, self.fixed_when_predicted)
+        if solve is None:
+            return None
+        state_parts, step_parts = self.state_layout(), self.step_layout()
+        state = ca.SX.sym("state", sum(state_parts.values()))
+        step = ca.SX.sym("step", sum(step_parts.values()))
+        named = {**_split(state, state_parts), **_split(step, step_parts)}
+        x, u, p = named["x0"], named["u"], named["p"]
+        pt = model.with_time(p, named["t0"] if model.time_dependent else None)
+        last = {s.name: named[f"last.{s.name}"] for s in ref.stage_layout()}
+        alg = ref.symbolic_next_guess(x, pt, last)
+        point = ref.symbolic_point_values(x, pt)
+        if alg is None or point is None:
+            return None
+        # The guess (`guess`): the default start, the state everywhere, the blocks.
+        w: list[ca.SX] = [ca.SX(v) for v in self.mpcc.w0]
+        for row in np.atleast_2d(self._idx_x):
+            for j, pos in enumerate(row):
+                w[int(pos)] = x[j]
+        for name, (idx, src) in self._idx_alg_all.items():
+            block = ca.vec(alg[name])
+            for pos, j in zip(idx.tolist(), src.tolist(), strict=True):
+                w[pos] = block[j]
+        for pos in self._idx_h.tolist():
+            w[pos] = ca.SX(self.step_length / self.options.n_elements)
+        # The parameters (`parameters`).
+        q_s: list[ca.SX] = [ca.SX(0.0)] * self._n_p
+        values = {**named, **{f"start.{name}": ca.vec(v) for name, v in point.items()}}
+        for name, sl in self._param_slices.items():
+            for j, pos in enumerate(range(sl.start, sl.stop)):
+                q_s[pos] = values[name][j]
+        w_s, q_v = ca.vertcat(*w), ca.vertcat(*q_s)
+        exprs = ca.vertcat(*[e for _, e in model.expressions()])
+        values_at = ca.Function("model_values", [model.x, model.u, model.pt], [exprs])(x, u, pt)
+        finite = ca.mmin(ca.lt(ca.fabs(values_at), ca.inf)) if values_at.numel() else ca.SX(1)
+        G, H = ca.Function("sides", [self.mpcc.w, self.mpcc.p], [self.mpcc.G, self.mpcc.H])(
+            w_s, q_v
+        )
+        same = ca.mmin(ca.eq(ca.le(G, H), ca.DM(mask))) if G.numel() else ca.SX(1)
+        start = ca.Function(
+            "fesd_step_start", [state, step], [w_s, q_v, ca.logic_and(finite, same)]
+        )
+        # The step (MX: the solve is an MX function), its readout and the next state.
+        state_m, step_m = ca.MX.sym("state", state.numel()), ca.MX.sym("step", step.numel())
+        w0_m, q_m, ready = start(state_m, step_m)
+        w_m, iters, _res, _viol, comp, accepted = solve(w0_m, q_m)
+        read = dict(zip(self.READOUT, self.readout_function(w_m, q_m), strict=True))
+        last_stage = [w_m[idx[-1].tolist()] for idx in self._idx_stage_alg[-1].values()]
+        parts = {
+            "ok": ca.logic_and(ready, accepted),
+            "iterations": iters,
+            "comp": comp,
+            "x0": read["x"][-1, :].T,
+            **{f"last.{n}": v for n, v in zip(self._idx_stage_alg[-1], last_stage, strict=True)},
+            **{f"start.{name}": ca.vec(read[name]) for name in BEFORE},
+            "h": ca.vec(read["h"]),
+            "x": ca.vec(read["x"][1:, :].T),
+            **{name: ca.vec(read[name].T) for name in TRAJECTORY[2:]},
+        }
+        assert tuple(parts)[3 : 3 + len(state_parts)] == tuple(state_parts)
+        sizes = {name: int(v.numel()) for name, v in parts.items()}
+        fn = ca.Function(
+            "fesd_fused_step",
+            [state_m, step_m],
+            [ca.vertcat(*[ca.vec(v) for v in parts.values()])],
+            ["state", "step"],
+            ["out"],
+        )
+        return fn, sizes
+
+    def fused_call(self, w0: np.ndarray, pvec: np.ndarray) -> FusedStep | None:
+        """The fused predicted step (`FusedStep`) of the branch the guess ``w0`` of the
+        step with parameters ``pvec`` suggests (built on first use); None where there
+        is none (`fused_function`, or Python iterations asked for)."""
+        mode = self.simulation.step_solver
+        if mode == "python":
+            return None
+        key = self.newton.branch_key(self.newton.mask_from(w0, pvec))
+        if key not in self._fused_calls:
+            fused = None
+            if len(self._fused_calls) < _MAX_BRANCHES:
+                built = self.fused_function(self.newton.mask_from(w0, pvec), w0, pvec)
+                if built is not None:
+                    fn, sizes = built
+                    fused = FusedStep(
+                        _OneCall(fn, mode),
+                        sizes,
+                        self.state_layout(),
+                        self.step_layout(),
+                        self.options.n_elements,
+                    )
+            self._fused_calls[key] = fused
+        return self._fused_calls[key]
 
     def _one_call(self, w0: np.ndarray, pvec: np.ndarray) -> _OneCall | None:
         """The one-call solve of the branch ``w0`` suggests (None: Python iterations)."""
@@ -752,6 +929,22 @@ def _memoize_point_values(reformulation) -> None:
 
     reformulation.point_values = point_values
     reformulation._point_values_memo = True
+
+
+def _slices(sizes: dict[str, int]) -> dict[str, slice]:
+    """Per name: its slice of a vector of the parts of these sizes, in order."""
+    ends = np.cumsum([0, *sizes.values()])
+    return {
+        name: slice(int(a), int(b)) for name, a, b in zip(sizes, ends[:-1], ends[1:], strict=True)
+    }
+
+
+def _split(v: ca.SX, sizes: dict[str, int]) -> dict[str, ca.SX]:
+    """The parts of ``v``, in order, of the given sizes."""
+    ends = np.cumsum([0, *sizes.values()])
+    return {
+        name: v[int(a) : int(b)] for name, a, b in zip(sizes, ends[:-1], ends[1:], strict=True)
+    }
 
 
 def _wrong_sign(

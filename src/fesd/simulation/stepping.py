@@ -19,7 +19,14 @@ from fesd.results import (
     grid_of,
 )
 from fesd.simulation.sensitivity import StepChain
-from fesd.simulation.step_problem import LastElement, StepProblem, StepReadout
+from fesd.simulation.step_problem import (
+    BEFORE,
+    TRAJECTORY,
+    FusedStep,
+    LastElement,
+    StepProblem,
+    StepReadout,
+)
 from fesd.simulation.strategy import solve_step as _solve_step
 from fesd.status import Interrupted, Status
 
@@ -38,15 +45,49 @@ class _Run:
     stats: list[StepStats] = field(default_factory=list)
     #: Steps that were split into shorter ones.
     n_split: int = 0
+    #: The blocks of the last stage of the step just done (None before the first).
+    last: dict[str, np.ndarray] | None = None
+    #: The fused predicted step the next step tries first (None: none), and whether
+    #: its `FusedStep.state` holds where the run is (then ``x``, ``alg``,
+    #: ``before`` and ``last`` are not kept up to date: `sync` sets them).
+    fused: FusedStep | None = None
+    in_fused: bool = False
 
     def advance(self, problem: StepProblem, w: np.ndarray, out: StepReadout, p: np.ndarray) -> None:
         """Start the next step at the end of the solved step (or part of one) ``w``."""
         self.x = out.x[-1]
         self.before = out.last
         self.t_now += float(out.h.sum())
+        self.last = problem.last_stage(w)
         self.alg = problem.reformulation.next_stage_guess(
-            self.x, np.asarray(problem.model.with_time(p, self.t_now)), problem.last_stage(w)
+            self.x, np.asarray(problem.model.with_time(p, self.t_now)), self.last
         )
+
+    def enter_fused(self, problem: StepProblem) -> None:
+        """Let the next step start in `fused` (its state from where the run is)."""
+        fused = self.fused
+        assert fused is not None and self.last is not None and self.before is not None
+        parts = {"x0": self.x}
+        parts.update({f"last.{n}": v for n, v in self.last.items()})
+        parts.update({f"start.{n}": getattr(self.before, n) for n in BEFORE})
+        for name, sl in fused.state_slices.items():
+            fused.state[sl] = parts[name]
+        self.in_fused = True
+
+    def sync(self, problem: StepProblem, p: np.ndarray) -> None:
+        """Where the run is, from the state of the fused step (after fused steps)."""
+        if not self.in_fused:
+            return
+        fused = self.fused
+        assert fused is not None
+        state = {name: fused.state[sl].copy() for name, sl in fused.state_slices.items()}
+        self.x = state["x0"]
+        self.before = LastElement(*(state[f"start.{n}"] for n in BEFORE))
+        self.last = {n[5:]: v for n, v in state.items() if n.startswith("last.")}
+        self.alg = problem.reformulation.next_stage_guess(
+            self.x, np.asarray(problem.model.with_time(p, self.t_now)), self.last
+        )
+        self.in_fused = False
 
 
 def run_steps(
@@ -65,12 +106,26 @@ def run_steps(
     status, message = Status.SOLVED, f"{n_steps} steps"
     # Steps done; a Ctrl-C (KeyboardInterrupt) ends the run with these (`Interrupted`).
     done = 0
+    # Fused predicted steps (`StepProblem.fused_call`); not with sensitivities,
+    # whose chain needs each step's solution.
+    fused = (
+        _FusedSteps(problem, run, u, p)
+        if chain is None and opts.predict_active_set and opts.step_solver != "python"
+        else None
+    )
     try:
         for k in range(n_steps):
             if time.perf_counter() - t_start > opts.total_time_limit:
                 limit = opts.total_time_limit
                 status, message = Status.TIME_LIMIT, f"time limit of {limit} s reached at step {k}"
                 break
+            if fused is not None and run.fused is not None and fused.step(k):
+                done = k + 1
+                if report is not None:
+                    elapsed = time.perf_counter() - t_start
+                    report(Progress("simulate", "step", k + 1, n_steps, elapsed, run.t_now))
+                continue
+            run.sync(problem, p)
             failed = _step(problem, run, k, u, p)
             if failed is not None:
                 status, message = failed
@@ -153,7 +208,67 @@ def _step(
             held = step_problem.fixed_when_predicted if predicted else None
             run.chain.add_step(w, pvec, held, step_problem)
         run.advance(step_problem, w, out, p)
+        # The next step tries the fused step of the branch this one kept.
+        entry = step_stat.method == "predicted" and step_problem is problem and not todo
+        run.fused = problem.fused_call(w_guess, pvec) if entry and run.chain is None else None
+        if run.fused is not None:
+            run.enter_fused(problem)
     return None
+
+
+class _FusedSteps:
+    """Predicted steps of a run by its fused step (`Run.fused`), while they keep their
+    branch: one compiled call per step, its output copied into the trajectory."""
+
+    def __init__(self, problem: StepProblem, run: _Run, u: np.ndarray, p: np.ndarray) -> None:
+        self.problem, self.run = problem, run
+        self.u = u
+        self.p = np.asarray(p, dtype=float)
+        # Whether the control jumps at each step's start (as in `_step`).
+        # (`!=` is true where either is NaN, as `np.array_equal` is false.)
+        self.jumps = np.ones(u.shape[0])
+        self.jumps[1:] = np.any(u[1:] != u[:-1], axis=1)
+        self.time_dependent = problem.model.time_dependent
+
+    def step(self, k: int) -> bool:
+        """Step ``k`` by the fused step; False (nothing done) where it does not solve it."""
+        run = self.run
+        fused = run.fused
+        assert fused is not None
+        step_t0 = time.perf_counter()
+        step = fused.step
+        sl = fused.step_slices
+        step[sl["u"]] = self.u[k]
+        step[sl["p"]] = self.p
+        step[sl["start.control_jump"]] = self.jumps[k]
+        if self.time_dependent:
+            step[sl["t0"]] = run.t_now
+        if not run.in_fused:
+            run.enter_fused(self.problem)
+        out = fused.call.evaluate()
+        if not out[0]:
+            return False
+        slices = fused.slices
+        fused.state[:] = out[fused.next_state]
+        t_now = run.t_now
+        run.t_now = t_now + float(out[slices["h"]].sum())
+        run.trajectory.add_flat(out, slices, fused.n_fe)
+        run.stats.append(
+            StepStats(
+                step=k,
+                t_start=t_now,
+                method="predicted",
+                polished=False,
+                nlp_solves=0,
+                ipopt_iterations=0,
+                newton_iterations=int(out[1]),
+                comp_residual=float(out[2]),
+                cpu_time=time.perf_counter() - step_t0,
+                status=Status.SOLVED,
+                message="branch solution accepted",
+            )
+        )
+        return True
 
 
 def _failure_hint(
@@ -219,6 +334,19 @@ class _Trajectory:
             rows = slice(lo + 1, hi + 1) if name == "x" else slice(lo, hi)
             value = out.x[1:] if name == "x" else getattr(out, name)
             self._arrays[name][rows] = np.reshape(value, (n_fe, *shape))
+        self.n_elements, self.n_pieces = hi, self.n_pieces + 1
+
+    def add_flat(self, flat: np.ndarray, slices: dict[str, slice], n_fe: int) -> None:
+        """Append the elements of one fused step (`FusedStep`: the `TRAJECTORY` parts
+        of its output ``flat`` at ``slices``, row-major)."""
+        lo, hi = self.n_elements, self.n_elements + n_fe
+        if hi > self._capacity:
+            self._grow(max(hi, 2 * self._capacity))
+        arrays = self._arrays
+        for name in TRAJECTORY:
+            rows = slice(lo + 1, hi + 1) if name == "x" else slice(lo, hi)
+            # A view of the rows (contiguous), filled in place.
+            arrays[name][rows].reshape(-1)[:] = flat[slices[name]]
         self.n_elements, self.n_pieces = hi, self.n_pieces + 1
 
     def _grow(self, capacity: int) -> None:
