@@ -419,7 +419,8 @@ class StepProblem:
         # The fused predicted steps (`fused_call`), per branch seen.
         self._fused_calls: dict[bytes, FusedStep | None] = {}
         #: How predicted steps are solved: ``"python"``, ``"interpreted"`` or
-        #: ``"compiled"`` (see `SimulationOptions.step_solver`), and why.
+        #: ``"compiled"`` (see `SimulationOptions.step_solver`), and why: of the
+        #: one-call solve (or fused step) of the last predicted step.
         self.step_solver_status = "not built"
 
     @property

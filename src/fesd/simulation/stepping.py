@@ -246,6 +246,8 @@ class _FusedSteps:
         if not run.in_fused:
             run.enter_fused(self.problem)
         out = fused.call.evaluate()
+        # How the last predicted step was solved (see `SimulationOptions.step_solver`).
+        self.problem.step_solver_status = fused.call.status
         if not out[0]:
             return False
         slices = fused.slices
