@@ -35,7 +35,7 @@ from fesd.discretization import (
     build_interval,
 )
 from fesd.model import FilippovModel, FiniteCheck
-from fesd.mpcc import BranchNewton, HomotopyOptions, HomotopySolver, Mpcc
+from fesd.mpcc import BranchNewton, BranchSolution, HomotopyOptions, HomotopySolver, Mpcc
 from fesd.numeric import NumericFunction
 from fesd.reformulation import (
     ReformulationFactory,
@@ -418,6 +418,8 @@ class StepProblem:
         self._generic_call: _OneCall | None = None
         # The fused predicted steps (`fused_call`), per branch seen.
         self._fused_calls: dict[bytes, FusedStep | None] = {}
+        # The one-call branch solves of switch candidates (`solve_branch`), per branch.
+        self._candidate_calls: dict[bytes, _OneCall | None] = {}
         #: How predicted steps are solved: ``"python"``, ``"interpreted"`` or
         #: ``"compiled"`` (see `SimulationOptions.step_solver`), and why: of the
         #: one-call solve (or fused step) of the last predicted step.
@@ -617,14 +619,45 @@ class StepProblem:
                 call = self._generic_call
         return call
 
+    def solve_branch(self, w0: np.ndarray, pvec: np.ndarray, mask: np.ndarray) -> BranchSolution | None:
+        """`BranchNewton.solve` of the branch ``mask`` from ``w0`` (nothing held but what
+        the bounds fix) in one call (`BranchNewton.branch_function`, one per branch
+        system); None where that does not stand for it: the options ask for Python
+        iterations, the branch has no square system, or its iterations stopped on a
+        value that is not finite (the Python iterations then take minimum-norm steps,
+        or name the iterate).
+
+        Otherwise the same Newton iterations as `BranchNewton.solve` (the same
+        system, to rounding): its solution where it accepts one, else its last
+        iterate after all iterations, or its converged but infeasible point.
+        """
+        mode = self.simulation.step_solver
+        if mode == "python":
+            return None
+        newton = self.newton
+        key = newton.branch_key(mask)
+        if key not in self._candidate_calls:
+            call = None
+            if len(self._candidate_calls) < _MAX_BRANCHES:
+                fn = newton.branch_function(mask, w0, pvec)
+                call = None if fn is None else _OneCall(fn, mode)
+            self._candidate_calls[key] = call
+        call = self._candidate_calls[key]
+        if call is None:
+            return None
+        flat = call(w0, pvec)
+        (a, b, _), *scalars = call.layout
+        return _one_call_solution(newton, flat[a:b], *(float(flat[lo]) for lo, _, _ in scalars))
+
     def solve_predicted(
         self, w0: np.ndarray, pvec: np.ndarray
-    ) -> tuple[np.ndarray, int, float, StepReadout] | None:
-        """A predicted step in one call (`predicted_function`), if that solves it.
+    ) -> tuple[BranchSolution, float, StepReadout | None] | None:
+        """A predicted step in one call (`predicted_function`).
 
-        Returns ``(w, newton_iterations, comp_residual, readout)`` where the
-        branch solution from ``w0`` is accepted, ``None`` where it is not (or
-        the options ask for Python iterations).
+        Returns ``(solution, comp_residual, readout)``, the readout where the
+        solution is accepted (else None), as `solve_branch` (held: the step sizes,
+        `fixed_when_predicted`); None where the one call does not stand for the
+        Python iterations (see `solve_branch`).
         """
         call = self._one_call(w0, pvec)
         if call is None:
@@ -632,13 +665,13 @@ class StepProblem:
         flat = call(w0, pvec)
         self.step_solver_status = call.status
         layout = call.layout
-        if not flat[layout[5][0]]:  # accepted
-            return None
+        (a, b, _), *scalars = layout[:6]
+        sol = _one_call_solution(self.newton, flat[a:b], *(float(flat[lo]) for lo, _, _ in scalars))
+        if sol is None or not sol.accepted:
+            return sol and (sol, float(flat[layout[4][0]]), None)
         # Views of the flat result, in the shapes of the outputs.
-        w, iters, _res, _viol, comp, _acc, *read = [
-            flat[a:b].reshape(shape, order="F") for a, b, shape in layout
-        ]
-        return w.ravel(), int(iters[0, 0]), float(comp[0, 0]), StepReadout.of(read)
+        read = [flat[a:b].reshape(shape, order="F") for a, b, shape in layout[6:]]
+        return sol, float(flat[layout[4][0]]), StepReadout.of(read)
 
     def parameters(
         self,
@@ -930,6 +963,39 @@ def _memoize_point_values(reformulation) -> None:
 
     reformulation.point_values = point_values
     reformulation._point_values_memo = True
+
+
+def _one_call_solution(
+    newton: BranchNewton,
+    w: np.ndarray,
+    iterations: float,
+    residual: float,
+    violation: float,
+    comp: float,
+    accepted: float,
+) -> BranchSolution | None:
+    """What `BranchNewton.solve` would return, from the outputs of a one-call solve
+    (`BranchNewton.SOLVE_OUTPUTS`); None where they do not tell: its iterations
+    stopped on a value that is not finite (the Python iterations take a
+    minimum-norm step there, or name the iterate)."""
+    if not np.isfinite(residual):
+        return None
+    if accepted:
+        message = "branch solution accepted"
+    elif residual <= newton.tol:
+        message = f"branch infeasible (sign violation {violation:.1e}, complementarity {comp:.1e})"
+    elif int(iterations) == newton.max_iter:
+        message = f"Newton did not converge (residual {residual:.1e})"
+    else:
+        return None
+    return BranchSolution(
+        w=w,
+        accepted=bool(accepted),
+        iterations=int(iterations),
+        residual=residual,
+        sign_violation=max(violation, comp),
+        message=message,
+    )
 
 
 def _slices(sizes: dict[str, int]) -> dict[str, slice]:

@@ -96,6 +96,18 @@ class _Attempt:
             self.undefined.append(sol.w)
         return sol
 
+    def candidate_solve(self, w0: np.ndarray) -> BranchSolution:
+        """The branch solve of a switch candidate ``w0`` (the branch it suggests, no
+        variable held): in one call where one stands for it (`StepProblem.solve_branch`)."""
+        mask = self.problem.newton.mask_from(w0, self.pvec)
+        sol = self.problem.solve_branch(w0, self.pvec, mask)
+        if sol is None:
+            return self.branch_solve(w0, mask)
+        self.newton_iters += sol.iterations
+        if sol.nonfinite:
+            self.undefined.append(sol.w)
+        return sol
+
     def without_nlp(self, method: str, w: np.ndarray, message: str) -> StepOutcome:
         return w, self.stats(method, w, Status.SOLVED, message), self.undefined, False, None
 
@@ -104,13 +116,18 @@ class _Attempt:
         homotopy's turn."""
         problem, pvec = self.problem, self.pvec
         fast = problem.solve_predicted(w_guess, pvec)
+        if fast is not None and fast[0].accepted:
+            sol, comp, out = fast
+            self.newton_iters = sol.iterations
+            stat = self.stats("predicted", sol.w, Status.SOLVED, sol.message, comp=comp)
+            return sol.w, stat, self.undefined, False, out
         if fast is not None:
-            w, self.newton_iters, comp, out = fast
-            stat = self.stats("predicted", w, Status.SOLVED, "branch solution accepted", comp=comp)
-            return w, stat, self.undefined, False, out
-        # Nothing switches in a predicted step: its grid is equidistant.
-        mask = problem.newton.mask_from(w_guess, pvec)
-        branch = self.branch_solve(w_guess, mask, fixed=problem.fixed_when_predicted)
+            branch = fast[0]
+            self.newton_iters += branch.iterations
+        else:
+            # Nothing switches in a predicted step: its grid is equidistant.
+            mask = problem.newton.mask_from(w_guess, pvec)
+            branch = self.branch_solve(w_guess, mask, fixed=problem.fixed_when_predicted)
         if branch.accepted:
             return self.without_nlp("predicted", branch.w, branch.message)
         if not problem.options.fesd:
@@ -143,7 +160,7 @@ class _Attempt:
         beyond = 0
         for cand in problem.switch_candidates(x, p, active, branch.w, pvec):
             w_try = problem.guess(x, cand.algs, cand.h)
-            sol = self.branch_solve(w_try, problem.newton.mask_from(w_try, pvec))
+            sol = self.candidate_solve(w_try)
             if sol.accepted and problem.well_formed(sol.w):
                 return self.without_nlp(
                     "predicted_switch", sol.w, "switch located by a branch solve"
@@ -154,7 +171,7 @@ class _Attempt:
             # a second one follows in the same step.
             second = False
             for w_two, _ in problem.later_switch_candidates(x, p, cand, sol.w, pvec):
-                sol2 = self.branch_solve(w_two, problem.newton.mask_from(w_two, pvec))
+                sol2 = self.candidate_solve(w_two)
                 if sol2.accepted and problem.well_formed(sol2.w):
                     return self.without_nlp(
                         "predicted_switch", sol2.w, "two switches located by branch solves"
