@@ -416,6 +416,8 @@ class StepProblem:
         # seen (None where its system is not square), and for any branch.
         self._branch_calls: dict[bytes, _OneCall | None] = {}
         self._generic_call: _OneCall | None = None
+        # The branch solves of predicted steps (`_predicted_branch`), per branch system.
+        self._predicted_branches: dict[bytes, ca.Function | None] = {}
         # The fused predicted steps (`fused_call`), per branch seen.
         self._fused_calls: dict[bytes, FusedStep | None] = {}
         # The one-call branch solves of switch candidates (`solve_branch`), per branch.
@@ -461,7 +463,7 @@ class StepProblem:
         if mask is None:
             solve = newton.solve_function(self.fixed_when_predicted)
         else:
-            solve = newton.branch_function(mask, w0, q, self.fixed_when_predicted)
+            solve = self._predicted_branch(mask, w0, q)
             if solve is None:
                 return None
         w0_s = ca.MX.sym("w0", self.mpcc.n_w)
@@ -475,6 +477,17 @@ class StepProblem:
             ["w0", "q"],
             [*BranchNewton.SOLVE_OUTPUTS, *(f"out_{name}" for name in self.READOUT)],
         )
+
+    def _predicted_branch(self, mask: np.ndarray, w0: np.ndarray, q: np.ndarray):
+        """`BranchNewton.branch_function` of ``mask`` with the step sizes held, once per
+        branch system: its rows are chosen where it is first built, and the
+        one-call and the fused solves of a branch share them (the same arithmetic)."""
+        key = self.newton.branch_key(mask)
+        if key not in self._predicted_branches:
+            self._predicted_branches[key] = self.newton.branch_function(
+                mask, w0, q, self.fixed_when_predicted
+            )
+        return self._predicted_branches[key]
 
     def state_layout(self) -> dict[str, int]:
         """The parts of `FusedStep.state`, in order, and their sizes: ``x0``, the
@@ -505,7 +518,7 @@ class StepProblem:
         step gives the same numbers as `solve_predicted` (tests/test_step_solver.py).
         """
         ref, model = self.reformulation, self.model
-        solve = self.newton.branch_function(mask, w0, q, self.fixed_when_predicted)
+        solve = self._predicted_branch(mask, w0, q)
         if solve is None:
             return None
         state_parts, step_parts = self.state_layout(), self.step_layout()
