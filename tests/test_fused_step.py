@@ -122,10 +122,10 @@ def test_a_fused_step_is_the_python_step() -> None:
     assert flat[sl["ok"]][0] == 1.0
     assert flat[sl["iterations"]][0] == sol2.iterations and flat[sl["comp"]][0] == comp2
     assert np.array_equal(flat[sl["x0"]], out2.x[-1])
-    assert np.array_equal(flat[sl["h"]], out2.h)
-    assert np.array_equal(flat[sl["x"]], out2.x[1:].ravel())
-    for name in ("x_stages", "theta", "lam", "mu"):
-        assert np.array_equal(flat[sl[name]], getattr(out2, name).ravel()), name
+    n_fe = out2.h.size
+    expected = [out2.h[:, None], out2.x[1:]]
+    expected += [getattr(out2, n).reshape(n_fe, -1) for n in ("x_stages", "theta", "lam", "mu")]
+    assert np.array_equal(flat[sl["rows"]], np.hstack(expected).ravel())
     for name, value in problem.last_stage(sol2.w).items():
         assert np.array_equal(flat[sl[f"last.{name}"]], value), name
     for name in ("side_end", "side_sum", "point_sum"):

@@ -255,6 +255,11 @@ class FusedStep:
         self.state_slices, self.step_slices = _slices(state), _slices(step)
         #: The next step's `state` in the output.
         self.next_state = slice(self.slices["x0"].start, self.slices[f"start.{BEFORE[-1]}"].stop)
+        #: The trajectory rows of the step's elements in the output (`element_shapes`).
+        self.rows = self.slices["rows"]
+        #: The element lengths in the output (the first entry of each row).
+        width = (self.rows.stop - self.rows.start) // n_fe
+        self.h = slice(self.rows.start, self.rows.stop, width)
 
 
 @dataclass(frozen=True)
@@ -489,6 +494,18 @@ class StepProblem:
             )
         return self._predicted_branches[key]
 
+    def element_shapes(self) -> dict[str, tuple[int, ...]]:
+        """What a run's trajectory stores per element (`TRAJECTORY`, in order): the
+        shape of each."""
+        n_s, n_x = self.options.tableau.n_stages, self.model.n_x
+        widths = self.stage_widths
+        return {
+            "h": (),
+            "x": (n_x,),
+            "x_stages": (n_s, n_x),
+            **{name: (n_s, widths[name]) for name in REPORTED},
+        }
+
     def state_layout(self) -> dict[str, int]:
         """The parts of `FusedStep.state`, in order, and their sizes: ``x0``, the
         stage blocks of the previous step's last stage (``last.<name>``) and its
@@ -518,6 +535,7 @@ class StepProblem:
         step gives the same numbers as `solve_predicted` (tests/test_step_solver.py).
         """
         ref, model = self.reformulation, self.model
+        n_s = self.options.tableau.n_stages
         solve = self._predicted_branch(mask, w0, q)
         if solve is None:
             return None
@@ -573,9 +591,17 @@ class StepProblem:
             "x0": read["x"][-1, :].T,
             **{f"last.{n}": v for n, v in zip(self._idx_stage_alg[-1], last_stage, strict=True)},
             **{f"start.{name}": ca.vec(read[name]) for name in BEFORE},
-            "h": ca.vec(read["h"]),
-            "x": ca.vec(read["x"][1:, :].T),
-            **{name: ca.vec(read[name].T) for name in TRAJECTORY[2:]},
+            # One row per element, as a run's trajectory stores it (`element_shapes`).
+            "rows": ca.vertcat(
+                *[
+                    ca.vertcat(
+                        read["h"][e],
+                        read["x"][e + 1, :].T,
+                        *[ca.vec(read[name][e * n_s : (e + 1) * n_s, :].T) for name in TRAJECTORY[2:]],
+                    )
+                    for e in range(self.options.n_elements)
+                ]
+            ),
         }
         assert tuple(parts)[3 : 3 + len(state_parts)] == tuple(state_parts)
         sizes = {name: int(v.numel()) for name, v in parts.items()}

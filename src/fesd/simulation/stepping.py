@@ -222,13 +222,19 @@ class _FusedSteps:
 
     def __init__(self, problem: StepProblem, run: _Run, u: np.ndarray, p: np.ndarray) -> None:
         self.problem, self.run = problem, run
-        self.u = u
-        self.p = np.asarray(p, dtype=float)
-        # Whether the control jumps at each step's start (as in `_step`).
-        # (`!=` is true where either is NaN, as `np.array_equal` is false.)
-        self.jumps = np.ones(u.shape[0])
-        self.jumps[1:] = np.any(u[1:] != u[:-1], axis=1)
-        self.time_dependent = problem.model.time_dependent
+        # Per step, the `FusedStep.step` input (the same layout for every branch),
+        # but for the start time (known as the run gets there).
+        layout = problem.step_layout()
+        columns = _layout_slices(layout)
+        self.inputs = np.zeros((u.shape[0], sum(layout.values())))
+        self.inputs[:, columns["u"]] = u
+        self.inputs[:, columns["p"]] = np.asarray(p, dtype=float)
+        # Whether the control jumps at each step's start (as in `_step`; `!=` is
+        # true where either is NaN, as `np.array_equal` is false).
+        jump = self.inputs[:, columns["start.control_jump"].start]
+        jump[:] = 1.0
+        jump[1:] = np.any(u[1:] != u[:-1], axis=1)
+        self.t0 = columns["t0"].start if problem.model.time_dependent else None
 
     def step(self, k: int) -> bool:
         """Step ``k`` by the fused step; False (nothing done) where it does not solve it."""
@@ -237,12 +243,9 @@ class _FusedSteps:
         assert fused is not None
         step_t0 = time.perf_counter()
         step = fused.step
-        sl = fused.step_slices
-        step[sl["u"]] = self.u[k]
-        step[sl["p"]] = self.p
-        step[sl["start.control_jump"]] = self.jumps[k]
-        if self.time_dependent:
-            step[sl["t0"]] = run.t_now
+        step[:] = self.inputs[k]
+        if self.t0 is not None:
+            step[self.t0] = run.t_now
         if not run.in_fused:
             run.enter_fused(self.problem)
         out = fused.call.evaluate()
@@ -250,11 +253,13 @@ class _FusedSteps:
         self.problem.step_solver_status = fused.call.status
         if not out[0]:
             return False
-        slices = fused.slices
         fused.state[:] = out[fused.next_state]
         t_now = run.t_now
-        run.t_now = t_now + float(out[slices["h"]].sum())
-        run.trajectory.add_flat(out, slices, fused.n_fe)
+        h = out[fused.h]
+        # NumPy sums fewer than 8 numbers in order, as `sum` does (the same bits as
+        # `advance`, at a tenth of the cost).
+        run.t_now = t_now + (sum(h.tolist()) if h.size < 8 else float(h.sum()))
+        run.trajectory.add_rows(out[fused.rows])
         run.stats.append(
             StepStats(
                 step=k,
@@ -271,6 +276,12 @@ class _FusedSteps:
             )
         )
         return True
+
+
+def _layout_slices(sizes: dict[str, int]) -> dict[str, slice]:
+    """Per part of a vector of the parts of these sizes, in order: its slice."""
+    ends = np.cumsum([0, *sizes.values()])
+    return {n: slice(int(a), int(b)) for n, a, b in zip(sizes, ends[:-1], ends[1:], strict=True)}
 
 
 def _failure_hint(
@@ -293,35 +304,30 @@ def _failure_hint(
 
 
 class _Trajectory:
-    """The elements solved so far, in arrays that grow by doubling.
+    """The elements solved so far, one row of numbers per element, in a buffer that
+    grows by doubling.
 
-    Per element: its length, its end state, its stage states and what a
-    result reports per stage (`REPORTED`). A step's readout is copied in
-    and dropped, so a run holds no object per step but its `StepStats`:
-    memory per step is the numbers themselves (see
-    benchmarks/memory_per_step.py).
+    Per element (`TRAJECTORY`, in this order in its row): its length, its end
+    state, its stage states and what a result reports per stage (`REPORTED`).
+    A step's readout is copied in and dropped, so a run holds no object per
+    step but its `StepStats`: memory per step is the numbers themselves (see
+    benchmarks/memory_per_step.py). A fused step's output holds its rows as
+    they are stored (`FusedStep`): one copy per step.
     """
 
     def __init__(self, problem: StepProblem, x0: np.ndarray, n_steps: int) -> None:
-        n_s = problem.options.tableau.n_stages
-        widths = problem.stage_widths
-        # Per element, the trailing shape of every array.
-        self._shapes: dict[str, tuple[int, ...]] = {
-            "x": (problem.model.n_x,),
-            "h": (),
-            "x_stages": (n_s, problem.model.n_x),
-            "theta": (n_s, widths["theta"]),
-            "lam": (n_s, widths["lam"]),
-            "mu": (n_s, widths["mu"]),
+        #: Per element, the trailing shape of every array (`StepProblem.element_shapes`).
+        self._shapes = problem.element_shapes()
+        widths = [int(np.prod(shape)) for shape in self._shapes.values()]
+        ends = np.cumsum([0, *widths])
+        self._columns = {
+            name: slice(int(a), int(b))
+            for name, a, b in zip(self._shapes, ends[:-1], ends[1:], strict=True)
         }
-        # Room for every element of an unsplit run (split steps add elements);
-        # "x" holds the initial state first, one row more.
+        # Room for every element of an unsplit run (split steps add elements).
         self._capacity = n_steps * problem.options.n_elements
-        self._arrays = {
-            name: np.empty((self._capacity + (name == "x"), *shape))
-            for name, shape in self._shapes.items()
-        }
-        self._arrays["x"][0] = x0
+        self._rows = np.empty((self._capacity, int(ends[-1])))
+        self._x0 = np.array(x0, dtype=float)
         self.n_elements = 0
         #: Steps (or parts of split steps) added.
         self.n_pieces = 0
@@ -329,43 +335,38 @@ class _Trajectory:
     def add(self, out: StepReadout) -> None:
         """Append the elements of one solved step (a `StepProblem.readout`)."""
         n_fe = int(out.h.size)
-        lo, hi = self.n_elements, self.n_elements + n_fe
-        if hi > self._capacity:
-            self._grow(max(hi, 2 * self._capacity))
+        rows = self._room(n_fe)
         for name, shape in self._shapes.items():
-            rows = slice(lo + 1, hi + 1) if name == "x" else slice(lo, hi)
             value = out.x[1:] if name == "x" else getattr(out, name)
-            self._arrays[name][rows] = np.reshape(value, (n_fe, *shape))
-        self.n_elements, self.n_pieces = hi, self.n_pieces + 1
+            rows[:, self._columns[name]] = np.reshape(value, (n_fe, -1))
+        self.n_elements, self.n_pieces = self.n_elements + n_fe, self.n_pieces + 1
 
-    def add_flat(self, flat: np.ndarray, slices: dict[str, slice], n_fe: int) -> None:
-        """Append the elements of one fused step (`FusedStep`: the `TRAJECTORY` parts
-        of its output ``flat`` at ``slices``, row-major)."""
+    def add_rows(self, rows: np.ndarray) -> None:
+        """Append the elements of one fused step: its rows, flat (`FusedStep.rows`)."""
+        n_fe = rows.size // self._rows.shape[1]
+        self._room(n_fe).reshape(-1)[:] = rows
+        self.n_elements, self.n_pieces = self.n_elements + n_fe, self.n_pieces + 1
+
+    def _room(self, n_fe: int) -> np.ndarray:
+        """The rows of the next ``n_fe`` elements (a view), the buffer grown if needed."""
         lo, hi = self.n_elements, self.n_elements + n_fe
         if hi > self._capacity:
-            self._grow(max(hi, 2 * self._capacity))
-        arrays = self._arrays
-        for name in TRAJECTORY:
-            rows = slice(lo + 1, hi + 1) if name == "x" else slice(lo, hi)
-            # A view of the rows (contiguous), filled in place.
-            arrays[name][rows].reshape(-1)[:] = flat[slices[name]]
-        self.n_elements, self.n_pieces = hi, self.n_pieces + 1
-
-    def _grow(self, capacity: int) -> None:
-        for name, arr in self._arrays.items():
-            extra = name == "x"
-            bigger = np.empty((capacity + extra, *arr.shape[1:]))
-            bigger[: self.n_elements + extra] = arr[: self.n_elements + extra]
-            self._arrays[name] = bigger
-        self._capacity = capacity
+            self._capacity = max(hi, 2 * self._capacity)
+            bigger = np.empty((self._capacity, self._rows.shape[1]))
+            bigger[:lo] = self._rows[:lo]
+            self._rows = bigger
+        return self._rows[lo:hi]
 
     def arrays(self) -> dict[str, np.ndarray]:
         """The elements stored: ``x`` of shape (n_el + 1, n_x) from the initial state on,
-        the others with one row per element (copies where the buffers have room left)."""
+        the others with one row per element (copies)."""
         n = self.n_elements
-        if n == self._capacity:
-            return dict(self._arrays)
-        return {name: arr[: n + (name == "x")].copy() for name, arr in self._arrays.items()}
+        out = {
+            name: np.ascontiguousarray(self._rows[:n, self._columns[name]]).reshape(n, *shape)
+            for name, shape in self._shapes.items()
+        }
+        out["x"] = np.vstack([self._x0[None, :], out["x"]])
+        return out
 
 
 def _assemble(
