@@ -9,6 +9,9 @@ process and interleaved, so that both step solvers see the same machine load:
 * ``step ms``: the median CPU time of a step that keeps its active set
   (``StepStats.cpu_time`` of the ``"predicted"`` steps), and ``ms/step`` of a run
   without a switch (from ``(0.2, 0)``, 300 steps over pi/2: stepping only);
+* ``call us``: the compiled call of a fused predicted step alone (`FusedStep`: the guess,
+  the parameters, the Newton solve, the readout and the next step's start in one call),
+  and what the stepping loop adds around it (``ms/step`` less the call);
 * ``build ms``: building a `fesd.Simulator` of a fresh model (nothing shared), and of the
   same model again (shared step problem);
 * the largest difference of the trajectories of the two step solvers.
@@ -85,6 +88,14 @@ def spiral_costs(repeats: int, n_starts: int) -> dict:
             assert res.switch_times.size == 0, "the quiet start should not switch"
             quiet[s].append(cpu / 300)
     out = {}
+    fused = [c for c in long_sims["compiled"].problem._fused_calls.values() if c is not None]
+    if fused:
+        call = fused[0].call
+        n_calls = 2000
+        out["fused_call_us"] = 1e6 * min(
+            _cpu(lambda: [call.evaluate() for _ in range(n_calls)])[0] / n_calls
+            for _ in range(max(repeats, 3))
+        )
     for s in SOLVERS:
         # Per start the best repeat, then the median over the starts.
         best = [min(c for j, c in runs[s] if j == i) for i in range(len(starts))]
@@ -131,6 +142,12 @@ def main() -> None:
         f"largest trajectory difference {costs['max_difference']:.1e}, "
         f"switch times {costs['switch_time_difference']:.1e}"
     )
+    if "fused_call_us" in costs:
+        call_us = costs["fused_call_us"]
+        around = 1e3 * co["quiet_ms_per_step"] - call_us
+        print(
+            f"fused predicted step: the compiled call {call_us:.1f} us, around it {around:.1f} us"
+        )
     builds = build_times(args.repeats)
     print("build ms (CPU): fresh model / same model again")
     for name, b in builds.items():

@@ -355,6 +355,13 @@ class StepProblem:
         #: a step-form model too large to enumerate its regions reports the weights
         #: of the two sides of each surface).
         self.stage_widths = {name: int(v.size2()) for name, v in per_name.items()}
+        n_s = discretization.tableau.n_stages
+        self._element_shapes: dict[str, tuple[int, ...]] = {
+            "h": (),
+            "x": (model.n_x,),
+            "x_stages": (n_s, model.n_x),
+            **{name: (n_s, self.stage_widths[name]) for name in REPORTED},
+        }
         #: ``(w, q) ->`` the outputs named in `READOUT` (`StepReadout.of` reads them).
         self.readout_function = ca.Function(
             "readout",
@@ -497,14 +504,7 @@ class StepProblem:
     def element_shapes(self) -> dict[str, tuple[int, ...]]:
         """What a run's trajectory stores per element (`TRAJECTORY`, in order): the
         shape of each."""
-        n_s, n_x = self.options.tableau.n_stages, self.model.n_x
-        widths = self.stage_widths
-        return {
-            "h": (),
-            "x": (n_x,),
-            "x_stages": (n_s, n_x),
-            **{name: (n_s, widths[name]) for name in REPORTED},
-        }
+        return dict(self._element_shapes)
 
     def state_layout(self) -> dict[str, int]:
         """The parts of `FusedStep.state`, in order, and their sizes: ``x0``, the
@@ -597,7 +597,10 @@ class StepProblem:
                     ca.vertcat(
                         read["h"][e],
                         read["x"][e + 1, :].T,
-                        *[ca.vec(read[name][e * n_s : (e + 1) * n_s, :].T) for name in TRAJECTORY[2:]],
+                        *[
+                            ca.vec(read[name][e * n_s : (e + 1) * n_s, :].T)
+                            for name in TRAJECTORY[2:]
+                        ],
                     )
                     for e in range(self.options.n_elements)
                 ]
@@ -658,7 +661,9 @@ class StepProblem:
                 call = self._generic_call
         return call
 
-    def solve_branch(self, w0: np.ndarray, pvec: np.ndarray, mask: np.ndarray) -> BranchSolution | None:
+    def solve_branch(
+        self, w0: np.ndarray, pvec: np.ndarray, mask: np.ndarray
+    ) -> BranchSolution | None:
         """`BranchNewton.solve` of the branch ``mask`` from ``w0`` (nothing held but what
         the bounds fix) in one call (`BranchNewton.branch_function`, one per branch
         system); None where that does not stand for it: the options ask for Python
@@ -707,7 +712,7 @@ class StepProblem:
         (a, b, _), *scalars = layout[:6]
         sol = _one_call_solution(self.newton, flat[a:b], *(float(flat[lo]) for lo, _, _ in scalars))
         if sol is None or not sol.accepted:
-            return sol and (sol, float(flat[layout[4][0]]), None)
+            return None if sol is None else (sol, float(flat[layout[4][0]]), None)
         # Views of the flat result, in the shapes of the outputs.
         read = [flat[a:b].reshape(shape, order="F") for a, b, shape in layout[6:]]
         return sol, float(flat[layout[4][0]]), StepReadout.of(read)
@@ -1048,9 +1053,7 @@ def _slices(sizes: dict[str, int]) -> dict[str, slice]:
 def _split(v: ca.SX, sizes: dict[str, int]) -> dict[str, ca.SX]:
     """The parts of ``v``, in order, of the given sizes."""
     ends = np.cumsum([0, *sizes.values()])
-    return {
-        name: v[int(a) : int(b)] for name, a, b in zip(sizes, ends[:-1], ends[1:], strict=True)
-    }
+    return {name: v[int(a) : int(b)] for name, a, b in zip(sizes, ends[:-1], ends[1:], strict=True)}
 
 
 def _wrong_sign(

@@ -21,7 +21,6 @@ from fesd.results import (
 from fesd.simulation.sensitivity import StepChain
 from fesd.simulation.step_problem import (
     BEFORE,
-    TRAJECTORY,
     FusedStep,
     LastElement,
     StepProblem,
@@ -336,7 +335,7 @@ class _Trajectory:
         """Append the elements of one solved step (a `StepProblem.readout`)."""
         n_fe = int(out.h.size)
         rows = self._room(n_fe)
-        for name, shape in self._shapes.items():
+        for name in self._shapes:
             value = out.x[1:] if name == "x" else getattr(out, name)
             rows[:, self._columns[name]] = np.reshape(value, (n_fe, -1))
         self.n_elements, self.n_pieces = self.n_elements + n_fe, self.n_pieces + 1
