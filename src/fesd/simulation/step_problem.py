@@ -35,7 +35,7 @@ from fesd.discretization import (
     build_interval,
 )
 from fesd.model import FilippovModel, FiniteCheck
-from fesd.mpcc import BranchNewton, HomotopyOptions, HomotopySolver, Mpcc
+from fesd.mpcc import BranchNewton, BranchSolution, HomotopyOptions, HomotopySolver, Mpcc
 from fesd.numeric import NumericFunction
 from fesd.reformulation import (
     ReformulationFactory,
@@ -144,7 +144,7 @@ class _OneCall:
         # (every output of its own costs more in Python than the solve in C).
         shapes = [fn.size_out(i) for i in range(fn.n_out())]
         ins = [ca.MX.sym(fn.name_in(i), fn.sparsity_in(i)) for i in range(fn.n_in())]
-        outs = fn(*ins)
+        outs = fn.call(ins)
         flat = ca.vertcat(*[ca.vec(ca.densify(o)) for o in outs])
         fn = ca.Function(fn.name(), ins, [flat], fn.name_in(), ["out"])
         ends = np.cumsum([r * c for r, c in shapes])
@@ -172,8 +172,11 @@ class _OneCall:
         self._bind(found)
 
     def _bind(self, fn: ca.Function) -> None:
-        self._in = [np.zeros(fn.nnz_in(i)) for i in range(fn.n_in())]
-        self._out = np.zeros(fn.nnz_out(0))
+        # The same arrays for every function bound (interpreted, then compiled):
+        # a caller may hold on to `inputs` and the result of `evaluate`.
+        if not hasattr(self, "_in"):
+            self._in = [np.zeros(fn.nnz_in(i)) for i in range(fn.n_in())]
+            self._out = np.zeros(fn.nnz_out(0))
         self._buffer, self._eval = fn.buffer()
         # CasADi's stub wants (index, buffer, size); NumPy arrays are buffers, but its
         # stubs (for Python 3.10) do not say so.
@@ -181,8 +184,20 @@ class _OneCall:
             self._buffer.set_arg(i, memoryview(arr))  # type: ignore[call-arg, arg-type]
         self._buffer.set_res(0, memoryview(self._out))  # type: ignore[call-arg, arg-type]
 
+    @property
+    def inputs(self) -> list[np.ndarray]:
+        """The input arrays `evaluate` reads (one per input of the function)."""
+        return self._in
+
     def __call__(self, w0: np.ndarray, q: np.ndarray) -> np.ndarray:
         """All outputs, flat (see `layout`): a fresh array."""
+        self._in[0][:] = w0
+        self._in[1][:] = q
+        return self.evaluate().copy()
+
+    def evaluate(self) -> np.ndarray:
+        """All outputs at `inputs`, flat (see `layout`): the output buffer itself,
+        overwritten by the next call."""
         self._calls += 1
         if self._mode == "auto" and self.status == "interpreted":
             if self._calls == _LOOK_UP_AFTER:
@@ -199,10 +214,52 @@ class _OneCall:
                     self.status = "compiled"
                 else:
                     self.status = f"interpreted ({why})"
-        self._in[0][:] = w0
-        self._in[1][:] = q
         self._eval()
-        return self._out.copy()
+        return self._out
+
+
+#: What a fused predicted step (`StepProblem.fused_call`) appends per element to a
+#: run's trajectory, in order (`StepReadout` fields; ``x``: the element end states).
+TRAJECTORY = ("h", "x", "x_stages", *REPORTED)
+
+
+class FusedStep:
+    """A whole predicted step of one branch in one call (`StepProblem.fused_function`).
+
+    The call reads `state` (where the step starts: its initial state, the
+    blocks of the previous step's last stage and `LastElement`, flat) and
+    `step` (the control, the model parameters, the control jump and, for a
+    time-dependent model, the start time), and leaves in its flat output:
+    ``ok`` (1 where the step is solved on this branch: the model finite at the
+    start, the guess on the branch, the solution accepted), the Newton
+    iterations, the complementarity residual, the next step's `state` and the
+    rows the step adds to the trajectory (`TRAJECTORY`, element by element,
+    row-major).
+    """
+
+    def __init__(
+        self,
+        call: _OneCall,
+        sizes: dict[str, int],
+        state: dict[str, int],
+        step: dict[str, int],
+        n_fe: int,
+    ) -> None:
+        self.call = call
+        #: The input arrays the call reads.
+        self.state, self.step = call.inputs
+        self.n_fe = n_fe
+        #: Per output part: its slice of the flat output.
+        self.slices = _slices(sizes)
+        #: Per part of `state` and `step`: its slice.
+        self.state_slices, self.step_slices = _slices(state), _slices(step)
+        #: The next step's `state` in the output.
+        self.next_state = slice(self.slices["x0"].start, self.slices[f"start.{BEFORE[-1]}"].stop)
+        #: The trajectory rows of the step's elements in the output (`element_shapes`).
+        self.rows = self.slices["rows"]
+        #: The element lengths in the output (the first entry of each row).
+        width = (self.rows.stop - self.rows.start) // n_fe
+        self.h = slice(self.rows.start, self.rows.stop, width)
 
 
 @dataclass(frozen=True)
@@ -298,6 +355,13 @@ class StepProblem:
         #: a step-form model too large to enumerate its regions reports the weights
         #: of the two sides of each surface).
         self.stage_widths = {name: int(v.size2()) for name, v in per_name.items()}
+        n_s = discretization.tableau.n_stages
+        self._element_shapes: dict[str, tuple[int, ...]] = {
+            "h": (),
+            "x": (model.n_x,),
+            "x_stages": (n_s, model.n_x),
+            **{name: (n_s, self.stage_widths[name]) for name in REPORTED},
+        }
         #: ``(w, q) ->`` the outputs named in `READOUT` (`StepReadout.of` reads them).
         self.readout_function = ca.Function(
             "readout",
@@ -364,8 +428,15 @@ class StepProblem:
         # seen (None where its system is not square), and for any branch.
         self._branch_calls: dict[bytes, _OneCall | None] = {}
         self._generic_call: _OneCall | None = None
+        # The branch solves of predicted steps (`_predicted_branch`), per branch system.
+        self._predicted_branches: dict[bytes, ca.Function | None] = {}
+        # The fused predicted steps (`fused_call`), per branch seen.
+        self._fused_calls: dict[bytes, FusedStep | None] = {}
+        # The one-call branch solves of switch candidates (`solve_branch`), per branch.
+        self._candidate_calls: dict[bytes, _OneCall | None] = {}
         #: How predicted steps are solved: ``"python"``, ``"interpreted"`` or
-        #: ``"compiled"`` (see `SimulationOptions.step_solver`), and why.
+        #: ``"compiled"`` (see `SimulationOptions.step_solver`), and why: of the
+        #: one-call solve (or fused step) of the last predicted step.
         self.step_solver_status = "not built"
 
     @property
@@ -404,7 +475,7 @@ class StepProblem:
         if mask is None:
             solve = newton.solve_function(self.fixed_when_predicted)
         else:
-            solve = newton.branch_function(mask, w0, q, self.fixed_when_predicted)
+            solve = self._predicted_branch(mask, w0, q)
             if solve is None:
                 return None
         w0_s = ca.MX.sym("w0", self.mpcc.n_w)
@@ -418,6 +489,157 @@ class StepProblem:
             ["w0", "q"],
             [*BranchNewton.SOLVE_OUTPUTS, *(f"out_{name}" for name in self.READOUT)],
         )
+
+    def _predicted_branch(self, mask: np.ndarray, w0: np.ndarray, q: np.ndarray):
+        """`BranchNewton.branch_function` of ``mask`` with the step sizes held, once per
+        branch system: its rows are chosen where it is first built, and the
+        one-call and the fused solves of a branch share them (the same arithmetic)."""
+        key = self.newton.branch_key(mask)
+        if key not in self._predicted_branches:
+            self._predicted_branches[key] = self.newton.branch_function(
+                mask, w0, q, self.fixed_when_predicted
+            )
+        return self._predicted_branches[key]
+
+    def element_shapes(self) -> dict[str, tuple[int, ...]]:
+        """What a run's trajectory stores per element (`TRAJECTORY`, in order): the
+        shape of each."""
+        return dict(self._element_shapes)
+
+    def state_layout(self) -> dict[str, int]:
+        """The parts of `FusedStep.state`, in order, and their sizes: ``x0``, the
+        stage blocks of the previous step's last stage (``last.<name>``) and its
+        `LastElement` (``start.<name>``)."""
+        out = {"x0": self.model.n_x}
+        out.update({f"last.{s.name}": s.size for s in self.reformulation.stage_layout()})
+        n_side = self._param_slices["start.side_end"]
+        out.update({f"start.{name}": n_side.stop - n_side.start for name in BEFORE})
+        return out
+
+    def step_layout(self) -> dict[str, int]:
+        """The parts of `FusedStep.step`, in order, and their sizes."""
+        out = {"u": self.model.n_u, "p": self.model.n_p, "start.control_jump": 1}
+        if self.model.time_dependent:
+            out["t0"] = 1
+        return out
+
+    def fused_function(self, mask: np.ndarray, w0: np.ndarray, q: np.ndarray):
+        """A whole predicted step of the branch ``mask`` as one CasADi function
+        (see `FusedStep`); None where the branch has no square system
+        (`BranchNewton.branch_function`) or the reformulation gives no
+        symbolic guess (`Reformulation.symbolic_next_guess`).
+
+        The guess (`guess` of `Reformulation.next_stage_guess`), the parameters
+        (`parameters`), the check of the model at the start (`finite`) and the
+        branch the guess suggests are the same operations as in Python, so the
+        step gives the same numbers as `solve_predicted` (tests/test_step_solver.py).
+        """
+        ref, model = self.reformulation, self.model
+        n_s = self.options.tableau.n_stages
+        solve = self._predicted_branch(mask, w0, q)
+        if solve is None:
+            return None
+        state_parts, step_parts = self.state_layout(), self.step_layout()
+        state = ca.SX.sym("state", sum(state_parts.values()))
+        step = ca.SX.sym("step", sum(step_parts.values()))
+        named = {**_split(state, state_parts), **_split(step, step_parts)}
+        x, u, p = named["x0"], named["u"], named["p"]
+        pt = model.with_time(p, named["t0"] if model.time_dependent else None)
+        last = {s.name: named[f"last.{s.name}"] for s in ref.stage_layout()}
+        alg = ref.symbolic_next_guess(x, pt, last)
+        point = ref.symbolic_point_values(x, pt)
+        if alg is None or point is None:
+            return None
+        # The guess (`guess`): the default start, the state everywhere, the blocks.
+        w: list[ca.SX] = [ca.SX(v) for v in self.mpcc.w0]
+        for row in np.atleast_2d(self._idx_x):
+            for j, pos in enumerate(row):
+                w[int(pos)] = x[j]
+        for name, (idx, src) in self._idx_alg_all.items():
+            block = ca.vec(alg[name])
+            for pos, j in zip(idx.tolist(), src.tolist(), strict=True):
+                w[pos] = block[j]
+        for pos in self._idx_h.tolist():
+            w[pos] = ca.SX(self.step_length / self.options.n_elements)
+        # The parameters (`parameters`).
+        q_s: list[ca.SX] = [ca.SX(0.0)] * self._n_p
+        values = {**named, **{f"start.{name}": ca.vec(v) for name, v in point.items()}}
+        for name, sl in self._param_slices.items():
+            for j, pos in enumerate(range(sl.start, sl.stop)):
+                q_s[pos] = values[name][j]
+        w_s, q_v = ca.vertcat(*w), ca.vertcat(*q_s)
+        exprs = ca.vertcat(*[e for _, e in model.expressions()])
+        values_at = ca.Function("model_values", [model.x, model.u, model.pt], [exprs])(x, u, pt)
+        finite = ca.mmin(ca.lt(ca.fabs(values_at), ca.inf)) if values_at.numel() else ca.SX(1)
+        G, H = ca.Function("sides", [self.mpcc.w, self.mpcc.p], [self.mpcc.G, self.mpcc.H])(
+            w_s, q_v
+        )
+        same = ca.mmin(ca.eq(ca.le(G, H), ca.DM(mask))) if G.numel() else ca.SX(1)
+        start = ca.Function(
+            "fesd_step_start", [state, step], [w_s, q_v, ca.logic_and(finite, same)]
+        )
+        # The step (MX: the solve is an MX function), its readout and the next state.
+        state_m, step_m = ca.MX.sym("state", state.numel()), ca.MX.sym("step", step.numel())
+        w0_m, q_m, ready = start(state_m, step_m)
+        w_m, iters, _res, _viol, comp, accepted = solve(w0_m, q_m)
+        read = dict(zip(self.READOUT, self.readout_function(w_m, q_m), strict=True))
+        last_stage = [w_m[idx[-1].tolist()] for idx in self._idx_stage_alg[-1].values()]
+        parts = {
+            "ok": ca.logic_and(ready, accepted),
+            "iterations": iters,
+            "comp": comp,
+            "x0": read["x"][-1, :].T,
+            **{f"last.{n}": v for n, v in zip(self._idx_stage_alg[-1], last_stage, strict=True)},
+            **{f"start.{name}": ca.vec(read[name]) for name in BEFORE},
+            # One row per element, as a run's trajectory stores it (`element_shapes`).
+            "rows": ca.vertcat(
+                *[
+                    ca.vertcat(
+                        read["h"][e],
+                        read["x"][e + 1, :].T,
+                        *[
+                            ca.vec(read[name][e * n_s : (e + 1) * n_s, :].T)
+                            for name in TRAJECTORY[2:]
+                        ],
+                    )
+                    for e in range(self.options.n_elements)
+                ]
+            ),
+        }
+        assert tuple(parts)[3 : 3 + len(state_parts)] == tuple(state_parts)
+        sizes = {name: int(v.numel()) for name, v in parts.items()}
+        fn = ca.Function(
+            "fesd_fused_step",
+            [state_m, step_m],
+            [ca.vertcat(*[ca.vec(v) for v in parts.values()])],
+            ["state", "step"],
+            ["out"],
+        )
+        return fn, sizes
+
+    def fused_call(self, w0: np.ndarray, pvec: np.ndarray) -> FusedStep | None:
+        """The fused predicted step (`FusedStep`) of the branch the guess ``w0`` of the
+        step with parameters ``pvec`` suggests (built on first use); None where there
+        is none (`fused_function`, or Python iterations asked for)."""
+        mode = self.simulation.step_solver
+        if mode == "python":
+            return None
+        key = self.newton.branch_key(self.newton.mask_from(w0, pvec))
+        if key not in self._fused_calls:
+            fused = None
+            if len(self._fused_calls) < _MAX_BRANCHES:
+                built = self.fused_function(self.newton.mask_from(w0, pvec), w0, pvec)
+                if built is not None:
+                    fn, sizes = built
+                    fused = FusedStep(
+                        _OneCall(fn, mode),
+                        sizes,
+                        self.state_layout(),
+                        self.step_layout(),
+                        self.options.n_elements,
+                    )
+            self._fused_calls[key] = fused
+        return self._fused_calls[key]
 
     def _one_call(self, w0: np.ndarray, pvec: np.ndarray) -> _OneCall | None:
         """The one-call solve of the branch ``w0`` suggests (None: Python iterations)."""
@@ -439,14 +661,47 @@ class StepProblem:
                 call = self._generic_call
         return call
 
+    def solve_branch(
+        self, w0: np.ndarray, pvec: np.ndarray, mask: np.ndarray
+    ) -> BranchSolution | None:
+        """`BranchNewton.solve` of the branch ``mask`` from ``w0`` (nothing held but what
+        the bounds fix) in one call (`BranchNewton.branch_function`, one per branch
+        system); None where that does not stand for it: the options ask for Python
+        iterations, the branch has no square system, or its iterations stopped on a
+        value that is not finite (the Python iterations then take minimum-norm steps,
+        or name the iterate).
+
+        Otherwise the same Newton iterations as `BranchNewton.solve` (the same
+        system, to rounding): its solution where it accepts one, else its last
+        iterate after all iterations, or its converged but infeasible point.
+        """
+        mode = self.simulation.step_solver
+        if mode == "python":
+            return None
+        newton = self.newton
+        key = newton.branch_key(mask)
+        if key not in self._candidate_calls:
+            call = None
+            if len(self._candidate_calls) < _MAX_BRANCHES:
+                fn = newton.branch_function(mask, w0, pvec)
+                call = None if fn is None else _OneCall(fn, mode)
+            self._candidate_calls[key] = call
+        call = self._candidate_calls[key]
+        if call is None:
+            return None
+        flat = call(w0, pvec)
+        (a, b, _), *scalars = call.layout
+        return _one_call_solution(newton, flat[a:b], *(float(flat[lo]) for lo, _, _ in scalars))
+
     def solve_predicted(
         self, w0: np.ndarray, pvec: np.ndarray
-    ) -> tuple[np.ndarray, int, float, StepReadout] | None:
-        """A predicted step in one call (`predicted_function`), if that solves it.
+    ) -> tuple[BranchSolution, float, StepReadout | None] | None:
+        """A predicted step in one call (`predicted_function`).
 
-        Returns ``(w, newton_iterations, comp_residual, readout)`` where the
-        branch solution from ``w0`` is accepted, ``None`` where it is not (or
-        the options ask for Python iterations).
+        Returns ``(solution, comp_residual, readout)``, the readout where the
+        solution is accepted (else None), as `solve_branch` (held: the step sizes,
+        `fixed_when_predicted`); None where the one call does not stand for the
+        Python iterations (see `solve_branch`).
         """
         call = self._one_call(w0, pvec)
         if call is None:
@@ -454,13 +709,13 @@ class StepProblem:
         flat = call(w0, pvec)
         self.step_solver_status = call.status
         layout = call.layout
-        if not flat[layout[5][0]]:  # accepted
-            return None
+        (a, b, _), *scalars = layout[:6]
+        sol = _one_call_solution(self.newton, flat[a:b], *(float(flat[lo]) for lo, _, _ in scalars))
+        if sol is None or not sol.accepted:
+            return None if sol is None else (sol, float(flat[layout[4][0]]), None)
         # Views of the flat result, in the shapes of the outputs.
-        w, iters, _res, _viol, comp, _acc, *read = [
-            flat[a:b].reshape(shape, order="F") for a, b, shape in layout
-        ]
-        return w.ravel(), int(iters[0, 0]), float(comp[0, 0]), StepReadout.of(read)
+        read = [flat[a:b].reshape(shape, order="F") for a, b, shape in layout[6:]]
+        return sol, float(flat[layout[4][0]]), StepReadout.of(read)
 
     def parameters(
         self,
@@ -752,6 +1007,53 @@ def _memoize_point_values(reformulation) -> None:
 
     reformulation.point_values = point_values
     reformulation._point_values_memo = True
+
+
+def _one_call_solution(
+    newton: BranchNewton,
+    w: np.ndarray,
+    iterations: float,
+    residual: float,
+    violation: float,
+    comp: float,
+    accepted: float,
+) -> BranchSolution | None:
+    """What `BranchNewton.solve` would return, from the outputs of a one-call solve
+    (`BranchNewton.SOLVE_OUTPUTS`); None where they do not tell: its iterations
+    stopped on a value that is not finite (the Python iterations take a
+    minimum-norm step there, or name the iterate)."""
+    if not np.isfinite(residual):
+        return None
+    if accepted:
+        message = "branch solution accepted"
+    elif residual <= newton.tol:
+        message = f"branch infeasible (sign violation {violation:.1e}, complementarity {comp:.1e})"
+    elif int(iterations) == newton.max_iter:
+        message = f"Newton did not converge (residual {residual:.1e})"
+    else:
+        return None
+    return BranchSolution(
+        w=w,
+        accepted=bool(accepted),
+        iterations=int(iterations),
+        residual=residual,
+        sign_violation=max(violation, comp),
+        message=message,
+    )
+
+
+def _slices(sizes: dict[str, int]) -> dict[str, slice]:
+    """Per name: its slice of a vector of the parts of these sizes, in order."""
+    ends = np.cumsum([0, *sizes.values()])
+    return {
+        name: slice(int(a), int(b)) for name, a, b in zip(sizes, ends[:-1], ends[1:], strict=True)
+    }
+
+
+def _split(v: ca.SX, sizes: dict[str, int]) -> dict[str, ca.SX]:
+    """The parts of ``v``, in order, of the given sizes."""
+    ends = np.cumsum([0, *sizes.values()])
+    return {name: v[int(a) : int(b)] for name, a, b in zip(sizes, ends[:-1], ends[1:], strict=True)}
 
 
 def _wrong_sign(

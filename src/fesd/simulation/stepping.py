@@ -19,7 +19,13 @@ from fesd.results import (
     grid_of,
 )
 from fesd.simulation.sensitivity import StepChain
-from fesd.simulation.step_problem import LastElement, StepProblem, StepReadout
+from fesd.simulation.step_problem import (
+    BEFORE,
+    FusedStep,
+    LastElement,
+    StepProblem,
+    StepReadout,
+)
 from fesd.simulation.strategy import solve_step as _solve_step
 from fesd.status import Interrupted, Status
 
@@ -38,15 +44,49 @@ class _Run:
     stats: list[StepStats] = field(default_factory=list)
     #: Steps that were split into shorter ones.
     n_split: int = 0
+    #: The blocks of the last stage of the step just done (None before the first).
+    last: dict[str, np.ndarray] | None = None
+    #: The fused predicted step the next step tries first (None: none), and whether
+    #: its `FusedStep.state` holds where the run is (then ``x``, ``alg``,
+    #: ``before`` and ``last`` are not kept up to date: `sync` sets them).
+    fused: FusedStep | None = None
+    in_fused: bool = False
 
     def advance(self, problem: StepProblem, w: np.ndarray, out: StepReadout, p: np.ndarray) -> None:
         """Start the next step at the end of the solved step (or part of one) ``w``."""
         self.x = out.x[-1]
         self.before = out.last
         self.t_now += float(out.h.sum())
+        self.last = problem.last_stage(w)
         self.alg = problem.reformulation.next_stage_guess(
-            self.x, np.asarray(problem.model.with_time(p, self.t_now)), problem.last_stage(w)
+            self.x, np.asarray(problem.model.with_time(p, self.t_now)), self.last
         )
+
+    def enter_fused(self, problem: StepProblem) -> None:
+        """Let the next step start in `fused` (its state from where the run is)."""
+        fused = self.fused
+        assert fused is not None and self.last is not None and self.before is not None
+        parts = {"x0": self.x}
+        parts.update({f"last.{n}": v for n, v in self.last.items()})
+        parts.update({f"start.{n}": getattr(self.before, n) for n in BEFORE})
+        for name, sl in fused.state_slices.items():
+            fused.state[sl] = parts[name]
+        self.in_fused = True
+
+    def sync(self, problem: StepProblem, p: np.ndarray) -> None:
+        """Where the run is, from the state of the fused step (after fused steps)."""
+        if not self.in_fused:
+            return
+        fused = self.fused
+        assert fused is not None
+        state = {name: fused.state[sl].copy() for name, sl in fused.state_slices.items()}
+        self.x = state["x0"]
+        self.before = LastElement(*(state[f"start.{n}"] for n in BEFORE))
+        self.last = {n[5:]: v for n, v in state.items() if n.startswith("last.")}
+        self.alg = problem.reformulation.next_stage_guess(
+            self.x, np.asarray(problem.model.with_time(p, self.t_now)), self.last
+        )
+        self.in_fused = False
 
 
 def run_steps(
@@ -65,12 +105,26 @@ def run_steps(
     status, message = Status.SOLVED, f"{n_steps} steps"
     # Steps done; a Ctrl-C (KeyboardInterrupt) ends the run with these (`Interrupted`).
     done = 0
+    # Fused predicted steps (`StepProblem.fused_call`); not with sensitivities,
+    # whose chain needs each step's solution.
+    fused = (
+        _FusedSteps(problem, run, u, p)
+        if chain is None and opts.predict_active_set and opts.step_solver != "python"
+        else None
+    )
     try:
         for k in range(n_steps):
             if time.perf_counter() - t_start > opts.total_time_limit:
                 limit = opts.total_time_limit
                 status, message = Status.TIME_LIMIT, f"time limit of {limit} s reached at step {k}"
                 break
+            if fused is not None and run.fused is not None and fused.step(k):
+                done = k + 1
+                if report is not None:
+                    elapsed = time.perf_counter() - t_start
+                    report(Progress("simulate", "step", k + 1, n_steps, elapsed, run.t_now))
+                continue
+            run.sync(problem, p)
             failed = _step(problem, run, k, u, p)
             if failed is not None:
                 status, message = failed
@@ -153,7 +207,80 @@ def _step(
             held = step_problem.fixed_when_predicted if predicted else None
             run.chain.add_step(w, pvec, held, step_problem)
         run.advance(step_problem, w, out, p)
+        # The next step tries the fused step of the branch this one kept.
+        entry = step_stat.method == "predicted" and step_problem is problem and not todo
+        run.fused = problem.fused_call(w_guess, pvec) if entry and run.chain is None else None
+        if run.fused is not None:
+            run.enter_fused(problem)
     return None
+
+
+class _FusedSteps:
+    """Predicted steps of a run by its fused step (`Run.fused`), while they keep their
+    branch: one compiled call per step, its output copied into the trajectory."""
+
+    def __init__(self, problem: StepProblem, run: _Run, u: np.ndarray, p: np.ndarray) -> None:
+        self.problem, self.run = problem, run
+        # Per step, the `FusedStep.step` input (the same layout for every branch),
+        # but for the start time (known as the run gets there).
+        layout = problem.step_layout()
+        columns = _layout_slices(layout)
+        self.inputs = np.zeros((u.shape[0], sum(layout.values())))
+        self.inputs[:, columns["u"]] = u
+        self.inputs[:, columns["p"]] = np.asarray(p, dtype=float)
+        # Whether the control jumps at each step's start (as in `_step`; `!=` is
+        # true where either is NaN, as `np.array_equal` is false).
+        jump = self.inputs[:, columns["start.control_jump"].start]
+        jump[:] = 1.0
+        jump[1:] = np.any(u[1:] != u[:-1], axis=1)
+        self.t0 = columns["t0"].start if problem.model.time_dependent else None
+
+    def step(self, k: int) -> bool:
+        """Step ``k`` by the fused step; False (nothing done) where it does not solve it."""
+        run = self.run
+        fused = run.fused
+        assert fused is not None
+        step_t0 = time.perf_counter()
+        step = fused.step
+        step[:] = self.inputs[k]
+        if self.t0 is not None:
+            step[self.t0] = run.t_now
+        if not run.in_fused:
+            run.enter_fused(self.problem)
+        out = fused.call.evaluate()
+        # How the last predicted step was solved (see `SimulationOptions.step_solver`).
+        self.problem.step_solver_status = fused.call.status
+        if not out[0]:
+            return False
+        fused.state[:] = out[fused.next_state]
+        t_now = run.t_now
+        h = out[fused.h]
+        # NumPy sums fewer than 8 numbers in order, as `sum` does (the same bits as
+        # `advance`, at a tenth of the cost).
+        run.t_now = t_now + (sum(h.tolist()) if h.size < 8 else float(h.sum()))
+        run.trajectory.add_rows(out[fused.rows])
+        run.stats.append(
+            StepStats(
+                step=k,
+                t_start=t_now,
+                method="predicted",
+                polished=False,
+                nlp_solves=0,
+                ipopt_iterations=0,
+                newton_iterations=int(out[1]),
+                comp_residual=float(out[2]),
+                cpu_time=time.perf_counter() - step_t0,
+                status=Status.SOLVED,
+                message="branch solution accepted",
+            )
+        )
+        return True
+
+
+def _layout_slices(sizes: dict[str, int]) -> dict[str, slice]:
+    """Per part of a vector of the parts of these sizes, in order: its slice."""
+    ends = np.cumsum([0, *sizes.values()])
+    return {n: slice(int(a), int(b)) for n, a, b in zip(sizes, ends[:-1], ends[1:], strict=True)}
 
 
 def _failure_hint(
@@ -176,35 +303,30 @@ def _failure_hint(
 
 
 class _Trajectory:
-    """The elements solved so far, in arrays that grow by doubling.
+    """The elements solved so far, one row of numbers per element, in a buffer that
+    grows by doubling.
 
-    Per element: its length, its end state, its stage states and what a
-    result reports per stage (`REPORTED`). A step's readout is copied in
-    and dropped, so a run holds no object per step but its `StepStats`:
-    memory per step is the numbers themselves (see
-    benchmarks/memory_per_step.py).
+    Per element (`TRAJECTORY`, in this order in its row): its length, its end
+    state, its stage states and what a result reports per stage (`REPORTED`).
+    A step's readout is copied in and dropped, so a run holds no object per
+    step but its `StepStats`: memory per step is the numbers themselves (see
+    benchmarks/memory_per_step.py). A fused step's output holds its rows as
+    they are stored (`FusedStep`): one copy per step.
     """
 
     def __init__(self, problem: StepProblem, x0: np.ndarray, n_steps: int) -> None:
-        n_s = problem.options.tableau.n_stages
-        widths = problem.stage_widths
-        # Per element, the trailing shape of every array.
-        self._shapes: dict[str, tuple[int, ...]] = {
-            "x": (problem.model.n_x,),
-            "h": (),
-            "x_stages": (n_s, problem.model.n_x),
-            "theta": (n_s, widths["theta"]),
-            "lam": (n_s, widths["lam"]),
-            "mu": (n_s, widths["mu"]),
+        #: Per element, the trailing shape of every array (`StepProblem.element_shapes`).
+        self._shapes = problem.element_shapes()
+        widths = [int(np.prod(shape)) for shape in self._shapes.values()]
+        ends = np.cumsum([0, *widths])
+        self._columns = {
+            name: slice(int(a), int(b))
+            for name, a, b in zip(self._shapes, ends[:-1], ends[1:], strict=True)
         }
-        # Room for every element of an unsplit run (split steps add elements);
-        # "x" holds the initial state first, one row more.
+        # Room for every element of an unsplit run (split steps add elements).
         self._capacity = n_steps * problem.options.n_elements
-        self._arrays = {
-            name: np.empty((self._capacity + (name == "x"), *shape))
-            for name, shape in self._shapes.items()
-        }
-        self._arrays["x"][0] = x0
+        self._rows = np.empty((self._capacity, int(ends[-1])))
+        self._x0 = np.array(x0, dtype=float)
         self.n_elements = 0
         #: Steps (or parts of split steps) added.
         self.n_pieces = 0
@@ -212,30 +334,38 @@ class _Trajectory:
     def add(self, out: StepReadout) -> None:
         """Append the elements of one solved step (a `StepProblem.readout`)."""
         n_fe = int(out.h.size)
+        rows = self._room(n_fe)
+        for name in self._shapes:
+            value = out.x[1:] if name == "x" else getattr(out, name)
+            rows[:, self._columns[name]] = np.reshape(value, (n_fe, -1))
+        self.n_elements, self.n_pieces = self.n_elements + n_fe, self.n_pieces + 1
+
+    def add_rows(self, rows: np.ndarray) -> None:
+        """Append the elements of one fused step: its rows, flat (`FusedStep.rows`)."""
+        n_fe = rows.size // self._rows.shape[1]
+        self._room(n_fe).reshape(-1)[:] = rows
+        self.n_elements, self.n_pieces = self.n_elements + n_fe, self.n_pieces + 1
+
+    def _room(self, n_fe: int) -> np.ndarray:
+        """The rows of the next ``n_fe`` elements (a view), the buffer grown if needed."""
         lo, hi = self.n_elements, self.n_elements + n_fe
         if hi > self._capacity:
-            self._grow(max(hi, 2 * self._capacity))
-        for name, shape in self._shapes.items():
-            rows = slice(lo + 1, hi + 1) if name == "x" else slice(lo, hi)
-            value = out.x[1:] if name == "x" else getattr(out, name)
-            self._arrays[name][rows] = np.reshape(value, (n_fe, *shape))
-        self.n_elements, self.n_pieces = hi, self.n_pieces + 1
-
-    def _grow(self, capacity: int) -> None:
-        for name, arr in self._arrays.items():
-            extra = name == "x"
-            bigger = np.empty((capacity + extra, *arr.shape[1:]))
-            bigger[: self.n_elements + extra] = arr[: self.n_elements + extra]
-            self._arrays[name] = bigger
-        self._capacity = capacity
+            self._capacity = max(hi, 2 * self._capacity)
+            bigger = np.empty((self._capacity, self._rows.shape[1]))
+            bigger[:lo] = self._rows[:lo]
+            self._rows = bigger
+        return self._rows[lo:hi]
 
     def arrays(self) -> dict[str, np.ndarray]:
         """The elements stored: ``x`` of shape (n_el + 1, n_x) from the initial state on,
-        the others with one row per element (copies where the buffers have room left)."""
+        the others with one row per element (copies)."""
         n = self.n_elements
-        if n == self._capacity:
-            return dict(self._arrays)
-        return {name: arr[: n + (name == "x")].copy() for name, arr in self._arrays.items()}
+        out = {
+            name: np.ascontiguousarray(self._rows[:n, self._columns[name]]).reshape(n, *shape)
+            for name, shape in self._shapes.items()
+        }
+        out["x"] = np.vstack([self._x0[None, :], out["x"]])
+        return out
 
 
 def _assemble(
