@@ -691,7 +691,18 @@ class StepProblem:
             return None
         flat = call(w0, pvec)
         (a, b, _), *scalars = call.layout
-        return _one_call_solution(newton, flat[a:b], *(float(flat[lo]) for lo, _, _ in scalars))
+        sol = _one_call_solution(newton, flat[a:b], *(float(flat[lo]) for lo, _, _ in scalars))
+        # The one call's system holds the fixed sides as constants, so a field that is
+        # not finite where its weight is zero drops out of it (0 * nan folded to 0); the
+        # MPCC's functions keep it. Where they are not finite at the solution, the
+        # Python iterations take over and name the iterate, as without the one call.
+        if sol is None or not self._mpcc_finite(sol.w, pvec):
+            return None
+        return sol
+
+    def _mpcc_finite(self, w: np.ndarray, pvec: np.ndarray) -> bool:
+        """Whether the MPCC's constraint functions are finite at ``w``."""
+        return bool(np.isfinite(self.mpcc.constraint_values(w, pvec)).all())
 
     def solve_predicted(
         self, w0: np.ndarray, pvec: np.ndarray
@@ -711,8 +722,14 @@ class StepProblem:
         layout = call.layout
         (a, b, _), *scalars = layout[:6]
         sol = _one_call_solution(self.newton, flat[a:b], *(float(flat[lo]) for lo, _, _ in scalars))
-        if sol is None or not sol.accepted:
-            return None if sol is None else (sol, float(flat[layout[4][0]]), None)
+        if sol is None:
+            return None
+        if not sol.accepted:
+            # As in `solve_branch`: where the MPCC's functions are not finite at the
+            # failed point, the Python iterations take over.
+            if not self._mpcc_finite(sol.w, pvec):
+                return None
+            return sol, float(flat[layout[4][0]]), None
         # Views of the flat result, in the shapes of the outputs.
         read = [flat[a:b].reshape(shape, order="F") for a, b, shape in layout[6:]]
         return sol, float(flat[layout[4][0]]), StepReadout.of(read)
