@@ -194,13 +194,7 @@ class BranchNlp:
         n_s = int(expr.numel())
         slack = ca.SX.sym("slack", n_s)
         self._slack_values = NumericFunction(ca.Function("slack0", [mpcc.w, mpcc.p], [expr]))
-        ipopt = {
-            "print_level": 0,
-            "sb": "yes",
-            "bound_relax_factor": 0.0,
-            "tol": 1e-10,
-            **(ipopt_options or {}),
-        }
+        ipopt = {**ipopt_stats.EXACT_NLP, **(ipopt_options or {})}
         # Stops the solve at the caller's deadline (see `Deadline`).
         self._deadline = Deadline(
             "branch_deadline", mpcc.n_w + n_s, int(mpcc.g.numel()) + n_s, int(mpcc.p.numel())

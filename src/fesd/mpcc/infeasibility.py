@@ -172,13 +172,7 @@ class ViolationNlp:
         eG_p, eG_n = e[2 * m : 2 * m + nc], e[2 * m + nc : 2 * m + 2 * nc]
         eH_p, eH_n = e[2 * m + 2 * nc : 2 * m + 3 * nc], e[2 * m + 3 * nc :]
         constraints = ca.vertcat(mpcc.g + e_lo - e_hi, mpcc.G + eG_p - eG_n, mpcc.H + eH_p - eH_n)
-        ipopt = {
-            "print_level": 0,
-            "sb": "yes",
-            "bound_relax_factor": 0.0,
-            "tol": 1e-10,
-            **(ipopt_options or {}),
-        }
+        ipopt = {**ipopt_stats.EXACT_NLP, **(ipopt_options or {})}
         self._deadline = Deadline(
             "violation_deadline", mpcc.n_w + int(e.numel()), m + 2 * nc, mpcc.n_p
         )
@@ -288,13 +282,7 @@ class ToleranceBranchNlp:
             [None if s is None else np.asarray(s, dtype=int) for s in separable_support(mpcc, x)]
             for x in (mpcc.G, mpcc.H)
         )
-        ipopt = {
-            "print_level": 0,
-            "sb": "yes",
-            "bound_relax_factor": 0.0,
-            "tol": 1e-10,
-            **(ipopt_options or {}),
-        }
+        ipopt = {**ipopt_stats.EXACT_NLP, **(ipopt_options or {})}
         self._ipopt = ipopt
         # Built on first use: `needed` is asked of every MPCC.
         self._solver: ca.Function | None = None

@@ -15,6 +15,17 @@ IPOPT_SUCCESS = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 _FUNCTION_TIMERS = ("nlp_f", "nlp_g", "nlp_grad", "nlp_grad_f", "nlp_jac_g", "nlp_hess_l")
 
 
+#: IPOPT settings of the NLPs whose solution is used as it is (branch NLPs, the
+#: violation measure): quiet, bounds not relaxed (IPOPT's default relaxes them by
+#: 1e-8, more than a branch's exact sides allow), tolerance 1e-10.
+EXACT_NLP: dict[str, object] = {
+    "print_level": 0,
+    "sb": "yes",
+    "bound_relax_factor": 0.0,
+    "tol": 1e-10,
+}
+
+
 def iterations(stats: Mapping[str, Any]) -> int:
     """IPOPT iterations of one solve from CasADi's ``stats()``.
 
