@@ -47,6 +47,7 @@ import scipy.sparse as sp
 from fesd.mpcc import ipopt_stats
 from fesd.mpcc._quiet import quiet_stdout
 from fesd.mpcc.deadline import Deadline
+from fesd.mpcc.lpec import linearisation
 from fesd.mpcc.problem import Mpcc
 from fesd.mpcc.sides import (
     BOUND_SHARE,
@@ -55,7 +56,6 @@ from fesd.mpcc.sides import (
     side_floors,
     side_reach,
 )
-from fesd.numeric import NumericFunction
 
 __all__ = [
     "BOUND_SHARE",
@@ -413,22 +413,7 @@ class ViolationLpec:
     def __init__(self, mpcc: Mpcc, *, bound_tol: float = 0.0) -> None:
         self.mpcc = mpcc
         self.lbw, self.ubw = mpcc.lbw - bound_tol, mpcc.ubw + bound_tol
-        w, p = mpcc.w, mpcc.p
-        self._linearisation = NumericFunction(
-            ca.Function(
-                "violation_lpec_data",
-                [w, p],
-                [
-                    mpcc.g,
-                    ca.jacobian(mpcc.g, w),
-                    mpcc.G,
-                    ca.jacobian(mpcc.G, w),
-                    mpcc.H,
-                    ca.jacobian(mpcc.H, w),
-                ],
-            ),
-            sparse=(1, 3, 5),
-        )
+        self._linearisation = linearisation(mpcc, "violation_lpec_data", objective=False)
 
     def solve(
         self,

@@ -23,7 +23,18 @@ from fesd.mpcc._quiet import quiet_stdout
 from fesd.mpcc.problem import Mpcc
 from fesd.numeric import NumericFunction
 
-__all__ = ["Lpec", "LpecSolution"]
+__all__ = ["Lpec", "LpecSolution", "linearisation"]
+
+
+def linearisation(mpcc: Mpcc, name: str, *, objective: bool) -> NumericFunction:
+    """The first-order data of an LPEC at ``(w, p)``: the gradient of ``f`` (if
+    ``objective``), then ``g, dg/dw, G, dG/dw, H, dH/dw``, the Jacobians sparse."""
+    w = mpcc.w
+    gradient = [ca.gradient(mpcc.f, w)] if objective else []
+    k = len(gradient)
+    outputs = [*gradient, mpcc.g, ca.jacobian(mpcc.g, w), mpcc.G, ca.jacobian(mpcc.G, w)]
+    outputs += [mpcc.H, ca.jacobian(mpcc.H, w)]
+    return NumericFunction(ca.Function(name, [w, mpcc.p], outputs), sparse=(k + 1, k + 3, k + 5))
 
 
 @dataclass(frozen=True)
@@ -47,24 +58,8 @@ class Lpec:
     def __init__(self, mpcc: Mpcc, biactive_tol: float) -> None:
         self.mpcc = mpcc
         self.biactive_tol = biactive_tol
-        w, p = mpcc.w, mpcc.p
         # First-order data of the LPEC, sparse where it matters.
-        self._linearisation = NumericFunction(
-            ca.Function(
-                "lpec_data",
-                [w, p],
-                [
-                    ca.gradient(mpcc.f, w),
-                    mpcc.g,
-                    ca.jacobian(mpcc.g, w),
-                    mpcc.G,
-                    ca.jacobian(mpcc.G, w),
-                    mpcc.H,
-                    ca.jacobian(mpcc.H, w),
-                ],
-            ),
-            sparse=(2, 4, 6),
-        )
+        self._linearisation = linearisation(mpcc, "lpec_data", objective=True)
 
     def solve(
         self,
